@@ -1,0 +1,1 @@
+"""PPO agents: SB3 adapter, action wrappers, training, shipped models."""

@@ -1,0 +1,1 @@
+"""Classical harmonic current controllers (QPMR, FFHC) as policies over the env observation."""

@@ -1,0 +1,1 @@
+"""Physics of the integrated electric drive system: numpy and numba only, no Gymnasium."""
