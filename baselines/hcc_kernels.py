@@ -1,0 +1,357 @@
+"""Numerical building blocks of the harmonic current controller (HCC), Cui et al. 2025, Sec. 4.1.
+
+Contents:
+
+* QPMR resonant term with delay-compensating phase lead (eq. 24, MODEL_NOTES Sec. 5), discretised
+  by Tustin with pre-warping at the resonance. It is a biquad in direct form II transposed,
+  recomputed every sample because the resonance follows the measured electrical speed.
+* Improved-averaging harmonic current observer (eq. 25-27): a moving average over one electrical
+  period ``T = 60 / (P_n n)``, computed with a circular buffer and a running sum.
+* Discrete PI with output clamp and anti-windup, and the fuzzy-PI blend
+  ``eta = exp(-K |E|)`` (eq. 30-31). The fuzzy controller itself is in :mod:`baselines.fuzzy`.
+
+The kernels are hand-written numba ``@njit(cache=True)`` functions over float64 scalars and
+arrays (no scipy.signal or similar) because they run every control sample inside the
+numba-compiled simulation loop. State lives in small caller-owned float64 arrays that are updated
+in place, so the kernels allocate nothing. SI units: rad/s, s, A, V.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "OBSERVER_CAPACITY",
+    "OBSERVER_STATE_SIZE",
+    "RESONANCE_THETA_MAX",
+    "TS",
+    "biquad_step",
+    "blend",
+    "blend_eta",
+    "make_observer",
+    "observer_reset",
+    "observer_step",
+    "observer_window",
+    "pi_step",
+    "resonance_in_range",
+    "resonant_coeffs",
+]
+
+#: Control sample time [s] (10 kHz FOC).
+TS = 1e-4
+
+# --------------------------------------------------------------------------------------------
+# QPMR resonant term
+# --------------------------------------------------------------------------------------------
+
+#: Largest pre-warping half-angle ``w0 Ts / 2`` [rad] accepted by :func:`resonant_coeffs`:
+#: 0.9 * pi/2, i.e. a resonance at up to 90 % of the Nyquist frequency (4.5 kHz at 10 kHz).
+#: Closer to Nyquist, ``tan`` diverges and the poles approach ``z = -1``.
+RESONANCE_THETA_MAX = 0.45 * math.pi
+_THETA_MIN = 1e-9  # below this, w0/tan(w0 Ts/2) is replaced by its limit 2/Ts
+
+
+@njit(cache=True)
+def resonant_coeffs(
+    h_we: float, w_c: float, k_r: float, phi: float, ts: float, out: np.ndarray
+) -> None:
+    """Biquad coefficients of one QPMR resonant term with phase lead.
+
+    The continuous term (eq. 24 with the phase lead of MODEL_NOTES Sec. 5) is::
+
+        G_h(s) = 2 K_R w_c (s cos(phi) - w0 sin(phi)) / (s^2 + 2 w_c s + w0^2),  w0 = h w_e
+
+    so that ``G_h(j w0) = K_R exp(j phi)``. It is discretised by Tustin with pre-warping at the
+    resonance, ``s -> c (z - 1)/(z + 1)`` with ``c = w0 / tan(w0 Ts / 2)``, which maps ``j w0``
+    exactly onto ``exp(j w0 Ts)``. Gain, phase and peak frequency at the resonance are therefore
+    preserved.
+
+    Guards: ``w0 = |h_we|``, since a negative electrical speed gives the same real resonance. If
+    ``w0 Ts/2 < 1e-9`` the plain Tustin constant ``c = 2/Ts`` is used (the limit of the
+    pre-warped one). If ``w0 Ts/2`` exceeds :data:`RESONANCE_THETA_MAX`, ``w0`` is *clamped* to
+    ``2 RESONANCE_THETA_MAX / Ts``, so the term then resonates at that frequency and not at the
+    harmonic. Callers that need to know can check with :func:`resonance_in_range`.
+
+    Args:
+        h_we: Resonant frequency ``h * w_e`` [rad/s] (harmonic order times electrical speed).
+        w_c: Bandwidth (cut-off) ``w_c`` [rad/s], > 0 for a stable term.
+        k_r: Resonant gain ``K_R`` [V/A], the gain at resonance.
+        phi: Phase lead ``phi_h`` at the resonance [rad].
+        ts: Sample time [s].
+        out: Float64 array of length >= 5. Receives ``(b0, b1, b2, a1, a2)`` of
+            ``H(z) = (b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2)``.
+    """
+    w0 = abs(h_we)
+    theta = 0.5 * w0 * ts
+    if theta > RESONANCE_THETA_MAX:
+        theta = RESONANCE_THETA_MAX
+        w0 = 2.0 * theta / ts
+    if theta < _THETA_MIN:
+        c = 2.0 / ts
+    else:
+        c = w0 / math.tan(theta)
+    n1 = 2.0 * k_r * w_c * math.cos(phi)  # numerator  n1 s + n0
+    n0 = -2.0 * k_r * w_c * w0 * math.sin(phi)
+    d1 = 2.0 * w_c  # denominator s^2 + d1 s + d0
+    d0 = w0 * w0
+    c2 = c * c
+    a0 = c2 + d1 * c + d0
+    out[0] = (n1 * c + n0) / a0
+    out[1] = 2.0 * n0 / a0
+    out[2] = (n0 - n1 * c) / a0
+    out[3] = 2.0 * (d0 - c2) / a0
+    out[4] = (c2 - d1 * c + d0) / a0
+
+
+def resonance_in_range(h_we: float, ts: float = TS) -> bool:
+    """Return whether :func:`resonant_coeffs` represents ``h_we`` without clamping (Python side).
+
+    Args:
+        h_we: Resonant frequency [rad/s].
+        ts: Sample time [s].
+
+    Returns:
+        True if ``|h_we| ts / 2 <= RESONANCE_THETA_MAX``.
+    """
+    return 0.5 * abs(h_we) * ts <= RESONANCE_THETA_MAX
+
+
+@njit(cache=True)
+def biquad_step(x: float, coeffs: np.ndarray, z: np.ndarray) -> float:
+    """One sample of a biquad in direct form II transposed.
+
+    ``y = b0 x + z0``, ``z0 <- b1 x - a1 y + z1``, ``z1 <- b2 x - a2 y``. The coefficients may
+    change between calls (speed-tracking resonance); the transposed form keeps that smooth.
+
+    Args:
+        x: Input sample (for a resonant term: the current error [A]).
+        coeffs: ``(b0, b1, b2, a1, a2)``, e.g. from :func:`resonant_coeffs`.
+        z: Float64 state array of length 2, updated in place (zeros at reset).
+
+    Returns:
+        Output sample (for a resonant term: voltage [V]).
+    """
+    y = coeffs[0] * x + z[0]
+    z[0] = coeffs[1] * x - coeffs[3] * y + z[1]
+    z[1] = coeffs[2] * x - coeffs[4] * y
+    return y
+
+
+# --------------------------------------------------------------------------------------------
+# Improved-averaging harmonic observer (eq. 25-27)
+# --------------------------------------------------------------------------------------------
+
+#: Default ring-buffer capacity [samples]: 0.5 s at 10 kHz. This is one electrical period down to
+#: ``60 / (P_n * 0.5 s) = 30 rpm`` with the motor's P_n = 4 pole pairs. Below that the window is
+#: capped at the capacity and no longer spans a full period.
+OBSERVER_CAPACITY = 5000
+#: Length of the observer state array; layout in :func:`observer_step`.
+OBSERVER_STATE_SIZE = 4
+
+
+@njit(cache=True)
+def observer_window(speed_rpm: float, pole_pairs: float, ts: float, capacity: int) -> int:
+    """Window length N = round(T / Ts) for one electrical period ``T = 60 / (P_n n)`` (eq. 26).
+
+    Args:
+        speed_rpm: Mechanical speed n [rpm]; the sign is ignored.
+        pole_pairs: Pole pairs P_n.
+        ts: Sample time [s].
+        capacity: Ring-buffer capacity; the result is clamped to ``[1, capacity]``.
+
+    Returns:
+        Window length in samples. Returns ``capacity`` at standstill.
+    """
+    n = abs(speed_rpm)
+    if n * pole_pairs <= 0.0:
+        return capacity
+    t_period = 60.0 / (pole_pairs * n)
+    n_win = t_period / ts
+    if n_win >= capacity:
+        return capacity
+    k = int(round(n_win))
+    if k < 1:
+        return 1
+    return k
+
+
+@njit(cache=True)
+def observer_reset(buf: np.ndarray, state: np.ndarray) -> None:
+    """Zero the observer's ring buffer and state.
+
+    Args:
+        buf: Ring buffer (float64, length = capacity).
+        state: Observer state (float64, length :data:`OBSERVER_STATE_SIZE`).
+    """
+    buf[:] = 0.0
+    state[:] = 0.0
+
+
+def make_observer(capacity: int = OBSERVER_CAPACITY) -> tuple[np.ndarray, np.ndarray]:
+    """Allocate a zeroed observer (Python side): ``(buf, state)`` for :func:`observer_step`.
+
+    Args:
+        capacity: Ring-buffer length in samples (the longest window).
+
+    Returns:
+        ``buf`` of shape ``(capacity,)`` and ``state`` of shape ``(OBSERVER_STATE_SIZE,)``.
+    """
+    if capacity < 1:
+        raise ValueError("capacity must be >= 1")
+    return np.zeros(capacity), np.zeros(OBSERVER_STATE_SIZE)
+
+
+@njit(cache=True)
+def _window_sum(buf: np.ndarray, newest: int, m: int) -> float:
+    cap = buf.shape[0]
+    s = 0.0
+    j = newest
+    for _ in range(m):
+        s += buf[j]
+        j -= 1
+        if j < 0:
+            j += cap
+    return s
+
+
+@njit(cache=True)
+def observer_step(
+    x: float, n_win: int, buf: np.ndarray, state: np.ndarray
+) -> tuple[float, float]:
+    """One sample of the improved-averaging harmonic observer (eq. 25-27).
+
+    ``i_bar = (1/T) * integral over [t-T, t] of i dt`` (eq. 25) is computed as the mean of the
+    last ``N = n_win`` samples, and ``i_hat = i - i_bar`` (eq. 27). The ring buffer keeps the last
+    ``capacity`` raw samples, so the window can change with speed. A running sum is updated
+    incrementally (add the new sample, drop the one leaving the window). It is recomputed
+    exactly, in O(N), whenever ``n_win`` changes and whenever the write index wraps, so float
+    drift cannot build up. Before ``n_win`` samples have been seen, the mean is over the samples
+    seen so far.
+
+    State layout (float64 array, length :data:`OBSERVER_STATE_SIZE`; zeros = reset):
+
+    * ``state[0]``: running sum of the samples in the current window [input unit];
+    * ``state[1]``: write index of the next sample in ``buf`` (integer-valued);
+    * ``state[2]``: number of valid samples in ``buf``, saturating at the capacity;
+    * ``state[3]``: window length used at the previous step (0 after a reset).
+
+    Args:
+        x: New sample (one axis current, e.g. i_d [A]).
+        n_win: Window length in samples, e.g. from :func:`observer_window`; clamped to
+            ``[1, capacity]``.
+        buf: Ring buffer, float64, length = capacity (the longest supported window).
+        state: Observer state, updated in place.
+
+    Returns:
+        ``(mean, harmonic)``: the fundamental (average) component ``i_bar`` and the harmonic
+        content ``i_hat = x - i_bar``.
+    """
+    cap = buf.shape[0]
+    n = n_win
+    if n > cap:
+        n = cap
+    if n < 1:
+        n = 1
+    s = state[0]
+    idx = int(state[1])
+    count = int(state[2])
+    prev = int(state[3])
+    if n == prev and count >= n:  # full window: drop the sample that leaves it
+        j = idx - n
+        if j < 0:
+            j += cap
+        s -= buf[j]
+    buf[idx] = x
+    s += x
+    newest = idx
+    idx += 1
+    if idx >= cap:
+        idx = 0
+    if count < cap:
+        count += 1
+    m = n if n < count else count
+    if n != prev or idx == 0:  # window changed or buffer wrapped: exact recompute
+        s = _window_sum(buf, newest, m)
+    state[0] = s
+    state[1] = idx
+    state[2] = count
+    state[3] = n
+    mean = s / m
+    return mean, x - mean
+
+
+# --------------------------------------------------------------------------------------------
+# PI and fuzzy-PI blend (eq. 30-31)
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def pi_step(
+    e: float, kp: float, ki: float, ts: float, u_min: float, u_max: float, state: np.ndarray
+) -> float:
+    """Discrete PI with a forward-Euler integrator, output clamp and integrator-clamp anti-windup.
+
+    ``u_k = clip(kp e_k + I_k, u_min, u_max)``, then
+    ``I_{k+1} = clip(I_k + ki ts e_k, u_min, u_max)``. The output uses the integrator state
+    before this sample's update (forward Euler). The integrator is clamped to the output range, so
+    it cannot wind up beyond what the output can deliver.
+
+    Args:
+        e: Error [A].
+        kp: Proportional gain [V/A].
+        ki: Integral gain [V/(A s)].
+        ts: Sample time [s].
+        u_min: Lower output limit [V].
+        u_max: Upper output limit [V].
+        state: Float64 array of length >= 1; ``state[0]`` is the integrator I [V].
+
+    Returns:
+        Output voltage [V].
+    """
+    integ = state[0]
+    u = kp * e + integ
+    if u > u_max:
+        u = u_max
+    elif u < u_min:
+        u = u_min
+    integ += ki * ts * e
+    if integ > u_max:
+        integ = u_max
+    elif integ < u_min:
+        integ = u_min
+    state[0] = integ
+    return u
+
+
+@njit(cache=True)
+def blend_eta(e: float, k: float) -> float:
+    """Adaptive weight ``eta = exp(-K |E|)`` (eq. 30), in ``(0, 1]``.
+
+    Args:
+        e: Harmonic current error E [A].
+        k: Positive constant K [1/A] (paper: 0.9 for d, 1.26 for q).
+
+    Returns:
+        ``eta``. It is 1 (pure PI) at E = 0 and tends to 0 (pure fuzzy) for large |E|.
+    """
+    return math.exp(-k * abs(e))
+
+
+@njit(cache=True)
+def blend(u_pi: float, u_fuzzy: float, e: float, k: float) -> float:
+    """Fuzzy-PI composite output ``dU = eta U_PI + (1 - eta) U_fuzzy`` (eq. 31).
+
+    Args:
+        u_pi: PI output [V].
+        u_fuzzy: Fuzzy output [V], already in the negative-feedback sign.
+        e: Harmonic current error E [A].
+        k: Positive constant K [1/A] of eq. 30.
+
+    Returns:
+        Compensation voltage [V].
+    """
+    eta = blend_eta(e, k)
+    return eta * u_pi + (1.0 - eta) * u_fuzzy

@@ -1,0 +1,128 @@
+"""The 17-DOF drivetrain: 8 torsional DOF (eq. 11) and 9 planar DOF (eq. 20) coupled by two
+helical meshes (eq. 12-19) and supported by bearings (eq. 21).
+
+Sign convention (MODEL_NOTES s.2): every angle is positive in its part's own driven direction;
+the mesh force resists the driving gear and drives the driven gear; external torques are
+positive in the driven direction (a load is negative). Both meshes use one direction vector n
+for the projection of the shaft displacements (eq. 17) and for the force components (eq. 18),
+so the coupling derives from a potential and the stiffness matrix is symmetric.
+
+Hand-written numba kernels: they run inside the integrator.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from . import layout as L
+
+
+@njit(cache=True, inline="always")
+def mesh_force(x, p, base: int, ip: int, ig: int, sp: int, sg: int, aux, a_idx: int):
+    """Dynamic mesh force F (N) along the line of action and the mesh deflection delta (m).
+
+    Eq. 12 (stiffness), 13 (damping), 14 (transmission error), 15 (backlash), 16-17.
+    ``ip``/``ig`` are torsional DOF indices of driving/driven gear, ``sp``/``sg`` their shafts.
+    """
+    th_p = x[L.X_TH0 + ip]
+    w_p = x[L.X_OM0 + ip]
+    z = p[base + L.M_Z]
+    ph = z * th_p  # mesh phase from the gear angle: exact also when the speed varies
+    s = math.sin(ph)
+    c = math.cos(ph)
+    km = p[base + L.M_KM] * (1.0 + p[base + L.M_S] * (s * p[base + L.M_CPHI]
+                                                       + c * p[base + L.M_SPHI]))
+    ea = p[base + L.M_EA]
+    e = ea * (s * p[base + L.M_CPHI0] + c * p[base + L.M_SPHI0])
+    de = ea * z * w_p * (c * p[base + L.M_CPHI0] - s * p[base + L.M_SPHI0])
+    nx = p[base + L.M_NX]
+    ny = p[base + L.M_NY]
+    nz = p[base + L.M_NZ]
+    up = L.X_U0 + 3 * sp
+    ug = L.X_U0 + 3 * sg
+    vp = L.X_V0 + 3 * sp
+    vg = L.X_V0 + 3 * sg
+    delta = (p[base + L.M_RBP] * th_p - p[base + L.M_RBG] * x[L.X_TH0 + ig]
+             + nx * (x[up] - x[ug]) + ny * (x[up + 1] - x[ug + 1]) + nz * (x[up + 2] - x[ug + 2])
+             - e)
+    ddelta = (p[base + L.M_RBP] * w_p - p[base + L.M_RBG] * x[L.X_OM0 + ig]
+              + nx * (x[vp] - x[vg]) + ny * (x[vp + 1] - x[vg + 1]) + nz * (x[vp + 2] - x[vg + 2])
+              - de)
+    b = p[base + L.M_B]
+    if delta > b:
+        f = km * (delta - b) + p[base + L.M_CCOEF] * math.sqrt(km) * ddelta
+    elif delta < -b:
+        f = km * (delta + b) + p[base + L.M_CCOEF] * math.sqrt(km) * ddelta
+    else:
+        f = 0.0  # inside the backlash: no contact, no force (damping only in contact)
+    aux[a_idx] = delta
+    return f
+
+
+@njit(cache=True, inline="always")
+def mechanical_derivs(x, te: float, ext, p, dx, aux):
+    """Accelerations of the 8 torsional and 9 planar DOF into dx; forces into aux.
+
+    Args:
+        x: state (36,), SI.
+        te: electromagnetic torque on the rotor, N·m.
+        ext: external torques on the 8 torsional DOF (8,), N·m.
+        p: parameter vector.
+        dx: derivative output (36,); entries X_TH0.. and X_U0.. are the velocities.
+        aux: auxiliary outputs (N_AUX,).
+    """
+    for i in range(8):
+        dx[L.X_TH0 + i] = x[L.X_OM0 + i]
+    for i in range(9):
+        dx[L.X_U0 + i] = x[L.X_V0 + i]
+    th = L.X_TH0
+    om = L.X_OM0
+    f1 = mesh_force(x, p, L.P_MESH1, L.MESH1_P, L.MESH1_G, 0, 1, aux, L.A_DELTA1)
+    f2 = mesh_force(x, p, L.P_MESH2, L.MESH2_P, L.MESH2_G, 1, 2, aux, L.A_DELTA2)
+    # shaft torques (spring-damper elements of eq. 11)
+    t1 = p[L.P_K1] * (x[th] - x[th + 1]) + p[L.P_C1] * (x[om] - x[om + 1])
+    t2 = p[L.P_K2] * (x[th + 2] - x[th + 3]) + p[L.P_C2] * (x[om + 2] - x[om + 3])
+    ts1 = p[L.P_KS] * (x[th + 4] - x[th + 5]) + p[L.P_CS] * (x[om + 4] - x[om + 5])
+    ts2 = p[L.P_KS] * (x[th + 4] - x[th + 6]) + p[L.P_CS] * (x[om + 4] - x[om + 6])
+    tw1 = p[L.P_KW] * (x[th + 5] - x[th + 7]) + p[L.P_CW] * (x[om + 5] - x[om + 7])
+    tw2 = p[L.P_KW] * (x[th + 6] - x[th + 7]) + p[L.P_CW] * (x[om + 6] - x[om + 7])
+    m1 = L.P_MESH1
+    m2 = L.P_MESH2
+    J = L.P_J0
+    dx[om] = (te - t1 + ext[0]) / p[J]
+    dx[om + 1] = (t1 - f1 * p[m1 + L.M_RBP] + ext[1]) / p[J + 1]
+    dx[om + 2] = (f1 * p[m1 + L.M_RBG] - t2 + ext[2]) / p[J + 2]
+    dx[om + 3] = (t2 - f2 * p[m2 + L.M_RBP] + ext[3]) / p[J + 3]
+    dx[om + 4] = (f2 * p[m2 + L.M_RBG] - ts1 - ts2 + ext[4]) / p[J + 4]
+    dx[om + 5] = (ts1 - tw1 + ext[5]) / p[J + 5]
+    dx[om + 6] = (ts2 - tw2 + ext[6]) / p[J + 6]
+    dx[om + 7] = (tw1 + tw2 + ext[7]) / p[J + 7]
+    # planar DOF (eq. 20): bearing reaction plus mesh force components (-F n on the driving
+    # gear's shaft, +F n on the driven gear's shaft)
+    n1x, n1y, n1z = p[m1 + L.M_NX], p[m1 + L.M_NY], p[m1 + L.M_NZ]
+    n2x, n2y, n2z = p[m2 + L.M_NX], p[m2 + L.M_NY], p[m2 + L.M_NZ]
+    for s in range(3):
+        kb = p[L.P_KB0 + s]
+        cb = p[L.P_CB0 + s]
+        for d in range(3):
+            j = 3 * s + d
+            fb = kb * x[L.X_U0 + j] + cb * x[L.X_V0 + j]  # eq. 21
+            aux[L.A_FB0 + j] = fb
+            dx[L.X_V0 + j] = -fb
+    dx[L.X_V0 + 0] -= f1 * n1x
+    dx[L.X_V0 + 1] -= f1 * n1y
+    dx[L.X_V0 + 2] -= f1 * n1z
+    dx[L.X_V0 + 3] += f1 * n1x - f2 * n2x
+    dx[L.X_V0 + 4] += f1 * n1y - f2 * n2y
+    dx[L.X_V0 + 5] += f1 * n1z - f2 * n2z
+    dx[L.X_V0 + 6] += f2 * n2x
+    dx[L.X_V0 + 7] += f2 * n2y
+    dx[L.X_V0 + 8] += f2 * n2z
+    for s in range(3):
+        inv_m = 1.0 / p[L.P_M0 + s]
+        for d in range(3):
+            dx[L.X_V0 + 3 * s + d] *= inv_m
+    aux[L.A_FM1] = f1
+    aux[L.A_FM2] = f2
