@@ -70,10 +70,19 @@ def resonant_coeffs(
     preserved.
 
     Guards: ``w0 = |h_we|``, since a negative electrical speed gives the same real resonance. If
-    ``w0 Ts/2 < 1e-9`` the plain Tustin constant ``c = 2/Ts`` is used (the limit of the
-    pre-warped one). If ``w0 Ts/2`` exceeds :data:`RESONANCE_THETA_MAX`, ``w0`` is *clamped* to
-    ``2 RESONANCE_THETA_MAX / Ts``, so the term then resonates at that frequency and not at the
-    harmonic. Callers that need to know can check with :func:`resonance_in_range`.
+    ``w0 Ts/2 < 1e-9`` (``w0 < 2e-5 rad/s`` at 10 kHz), ``w0`` is taken as 0. The pole-zero pair
+    at ``s = 0`` then cancels analytically, and the remaining first-order low-pass
+    ``2 K_R w_c cos(phi) / (s + 2 w_c)`` is discretised with plain Tustin (``c = 2/Ts``, the
+    limit of the pre-warped constant), with ``b2 = a2 = 0``. If ``w0 Ts/2`` exceeds
+    :data:`RESONANCE_THETA_MAX`, ``w0`` is *clamped* to ``2 RESONANCE_THETA_MAX / Ts``, so the
+    term then resonates at that frequency and not at the harmonic. Callers that need to know can
+    check with :func:`resonance_in_range`.
+
+    Low-speed caution: for ``phi != 0`` the DC gain is ``G(0) = -2 K_R w_c sin(phi) / w0``,
+    which grows without bound as ``w0 -> 0`` (and has the opposite sign to ``K_R``). Near
+    standstill the term is no longer a narrow resonance. Callers should fade out or disable the
+    resonant terms below some speed, e.g. while ``w0`` is not well above ``w_c``. At exactly
+    ``w0 = 0`` the ``sin(phi)`` term vanishes, so the response is discontinuous there.
 
     Args:
         h_we: Resonant frequency ``h * w_e`` [rad/s] (harmonic order times electrical speed).
@@ -90,9 +99,19 @@ def resonant_coeffs(
         theta = RESONANCE_THETA_MAX
         w0 = 2.0 * theta / ts
     if theta < _THETA_MIN:
+        # w0 ~ 0: G(s) = 2 K_R w_c cos(phi) s / (s (s + 2 w_c)). Cancel the s = 0 pole-zero pair
+        # analytically (left in the biquad it would be a marginal, drifting mode at z = 1) and
+        # discretise the first-order rest with plain Tustin, s -> (2/Ts)(z - 1)/(z + 1).
         c = 2.0 / ts
-    else:
-        c = w0 / math.tan(theta)
+        g = 2.0 * k_r * w_c * math.cos(phi)
+        a0 = c + 2.0 * w_c
+        out[0] = g / a0
+        out[1] = g / a0
+        out[2] = 0.0
+        out[3] = (2.0 * w_c - c) / a0
+        out[4] = 0.0
+        return
+    c = w0 / math.tan(theta)
     n1 = 2.0 * k_r * w_c * math.cos(phi)  # numerator  n1 s + n0
     n0 = -2.0 * k_r * w_c * w0 * math.sin(phi)
     d1 = 2.0 * w_c  # denominator s^2 + d1 s + d0
@@ -218,9 +237,7 @@ def _window_sum(buf: np.ndarray, newest: int, m: int) -> float:
 
 
 @njit(cache=True)
-def observer_step(
-    x: float, n_win: int, buf: np.ndarray, state: np.ndarray
-) -> tuple[float, float]:
+def observer_step(x: float, n_win: int, buf: np.ndarray, state: np.ndarray) -> tuple[float, float]:
     """One sample of the improved-averaging harmonic observer (eq. 25-27).
 
     ``i_bar = (1/T) * integral over [t-T, t] of i dt`` (eq. 25) is computed as the mean of the

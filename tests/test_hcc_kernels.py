@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from baselines.fuzzy import (
-    EC_MAX,
     E_MAX,
+    EC_MAX,
     FUZZY_SIGN,
     RULES,
     RULES_PRINTED,
@@ -131,8 +131,20 @@ def test_resonant_zero_frequency_guard():
     assert np.all(np.isfinite(c))
     # G(s) = 2 K_R w_c cos(phi) / (s + 2 w_c) at w0 = 0: DC gain K_R cos(phi)
     assert freq_response(c, 0.0).real == pytest.approx(K_R * math.cos(0.3), rel=1e-9)
-    tiny = coeffs_for(1e-7, phi=0.3)
-    np.testing.assert_allclose(tiny, c, rtol=1e-9, atol=1e-12)
+    assert c[2] == 0.0 and c[4] == 0.0  # the s = 0 pole-zero pair is cancelled
+    np.testing.assert_array_equal(coeffs_for(1e-7, phi=0.3), c)
+    # the biquad at w0 = 0 is a first-order low-pass: the step response settles at K_R cos(phi)
+    z = np.zeros(2)
+    for _ in range(20000):  # 40 time constants 1/(2 w_c)
+        y = biquad_step(1.0, c, z)
+    assert y == pytest.approx(K_R * math.cos(0.3), rel=1e-9)
+
+
+def test_resonant_low_speed_dc_gain_documented():
+    # with a phase lead the DC gain is -2 K_R w_c sin(phi) / w0: large at low speed
+    w0, phi = 20.0, math.radians(93.0)
+    h_dc = freq_response(coeffs_for(w0, phi), 0.0).real
+    assert h_dc == pytest.approx(-2 * K_R * W_C * math.sin(phi) / w0, rel=1e-6)
 
 
 def test_resonant_clamped_near_nyquist():

@@ -1,0 +1,179 @@
+"""Operating scenarios: the paper's Conditions 1 and 2, the sensor-offset variant, any
+operating point, and randomised drives for training and held-out evaluation.
+
+A :class:`Scenario` is pure data (frozen); ``params()`` builds the drive and
+``external_torque(t)`` the load profile, so the simulator, the environment and the benchmark
+all read the same definition.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .physics import layout as L
+from .physics.params import IEDSParams, ParameterError, get_preset
+
+# Torsional DOF where a load change can act. Condition 2's shock acts at the differential:
+# there the wheel-end load enters the reducer and the motor sees it through the stiff gears
+# (at the vehicle body the step is absorbed by the body's inertia and the soft tyres).
+LOAD_NODES: dict[str, tuple[int, ...]] = {
+    "motor": (0,), "input_shaft": (1,), "intermediate_shaft": (2,), "differential": (4,),
+    "wheels": (5, 6), "body": (7,)}
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """A load change: ``delta_torque_nm`` (motor-side equivalent, N·m) from ``t_start`` for
+    ``duration`` s at ``node`` (one of LOAD_NODES)."""
+
+    t_start: float
+    duration: float
+    delta_torque_nm: float
+    node: str = "differential"
+
+    def __post_init__(self) -> None:
+        if self.node not in LOAD_NODES:
+            raise ParameterError(f"load step node = {self.node!r} is unknown; allowed: "
+                                 f"{sorted(LOAD_NODES)}")
+        for name in ("t_start", "duration"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ParameterError(f"load step {name} = {v!r} s: allowed range [0, inf) s")
+        if not math.isfinite(self.delta_torque_nm):
+            raise ParameterError(f"load step delta_torque_nm = {self.delta_torque_nm!r}: must be "
+                                 "finite")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A drive, an operating point and a load profile.
+
+    Attributes:
+        name: identifier.
+        speed_rpm: motor speed reference, rpm.
+        torque_nm: steady motor-side load torque, N·m (acts at the vehicle body, scaled by the
+            gear ratio: 10 N·m -> 68.3 N·m).
+        duration: simulated time, s.
+        preset: parameter preset name ("paper" or "default").
+        overrides: dotted-name parameter overrides, e.g. {"sensor.offset_a": 5.0}.
+        load_steps: load changes on top of the steady load.
+        settle: time after which metrics are taken, s (the equilibrium start settles in 0.2 s).
+    """
+
+    name: str
+    speed_rpm: float = 1000.0
+    torque_nm: float = 10.0
+    duration: float = 1.5
+    preset: str = "paper"
+    overrides: tuple[tuple[str, float], ...] = ()
+    load_steps: tuple[LoadStep, ...] = ()
+    settle: float = 0.2
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ParameterError(f"duration = {self.duration!r} s: allowed range (0, inf) s")
+        if not (math.isfinite(self.settle) and 0 <= self.settle < self.duration):
+            raise ParameterError(f"settle = {self.settle!r} s: allowed range [0, duration = "
+                                 f"{self.duration}) s")
+
+    def params(self) -> IEDSParams:
+        return get_preset(self.preset).with_overrides(dict(self.overrides))
+
+    def replace(self, **kw: Any) -> Scenario:
+        return dataclasses.replace(self, **kw)
+
+    def external_torque(self, p: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Load changes (n, 8) in N·m at the period start times ``t`` (the steady body load is
+        added by the simulator). Motor-side torques are scaled to the node by the gear ratio."""
+        out = np.zeros((len(t), L.N_EXT))
+        r1 = p[L.P_MESH1 + L.M_RBG] / p[L.P_MESH1 + L.M_RBP]
+        r2 = p[L.P_MESH2 + L.M_RBG] / p[L.P_MESH2 + L.M_RBP]
+        scale = {"motor": 1.0, "input_shaft": 1.0, "intermediate_shaft": r1,
+                 "differential": r1 * r2, "wheels": r1 * r2, "body": r1 * r2}
+        for st in self.load_steps:
+            on = (t >= st.t_start - 1e-12) & (t < st.t_start + st.duration - 1e-12)
+            nodes = LOAD_NODES[st.node]
+            for j in nodes:
+                out[on, j] -= st.delta_torque_nm * scale[st.node] / len(nodes)
+        return out
+
+
+def condition1(**kw: Any) -> Scenario:
+    """Paper Condition 1: 1000 rpm, 10 N·m, steady state (Sec. 3.2.1)."""
+    return Scenario("condition1", 1000.0, 10.0, description="1000 rpm, 10 N·m steady (paper "
+                    "Condition 1)").replace(**kw)
+
+
+def condition2(**kw: Any) -> Scenario:
+    """Paper Condition 2: Condition 1 plus a load shock 10 -> 30 N·m (motor side) at 0.5 s
+    for 0.1 s (Sec. 3.2.2), applied at the differential."""
+    return Scenario("condition2", 1000.0, 10.0, duration=1.0,
+                    load_steps=(LoadStep(0.5, 0.1, 20.0, "differential"),),
+                    description="Condition 1 with a 10 -> 30 N·m (motor-side) load shock at "
+                    "0.5-0.6 s, applied at the differential").replace(**kw)
+
+
+def sensor_offset(offset_a: float = 5.0, offset_b: float = 0.0, **kw: Any) -> Scenario:
+    """The paper preset plus a current-sensor offset (MODEL_NOTES s.1): ripple that a
+    controller reading only the measured currents cannot remove."""
+    return Scenario("sensor_offset", 1000.0, 10.0,
+                    overrides=(("sensor.offset_a", offset_a), ("sensor.offset_b", offset_b)),
+                    description=f"Condition 1 plus a {offset_a:g} A / {offset_b:g} A current-"
+                    "sensor offset on phases A/B").replace(**kw)
+
+
+def operating_point(speed_rpm: float, torque_nm: float, duration: float = 1.0,
+                    load_steps: tuple[LoadStep, ...] = (), **kw: Any) -> Scenario:
+    """Any operating point of the paper drive."""
+    return Scenario(f"op_{speed_rpm:g}rpm_{torque_nm:g}Nm", speed_rpm, torque_nm, duration,
+                    load_steps=load_steps, **kw)
+
+
+SCENARIOS = {"condition1": condition1, "condition2": condition2, "sensor_offset": sensor_offset}
+
+
+def get_scenario(name: str, **kw: Any) -> Scenario:
+    try:
+        return SCENARIOS[name](**kw)
+    except KeyError:
+        raise ParameterError(f"scenario {name!r} is unknown; allowed: {sorted(SCENARIOS)}") \
+            from None
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Ranges of the randomised drive (uniform draws from the env's ``np_random``).
+
+    Each entry: dotted parameter name -> (low, high). The defaults span plausible drives around
+    the paper preset: dead-time error, phase asymmetry, sensor offsets, mesh phases, motor
+    constants. Used by ``scenario="random"`` with ``domain_randomization=True``.
+    """
+
+    ranges: dict[str, tuple[float, float]] = field(default_factory=lambda: {
+        "inverter.deadtime_error_scale": (2.0, 5.0),
+        "inverter.dc_error_a": (-2.0, 2.0),
+        "inverter.dc_error_b": (-1.0, 1.0),
+        "sensor.offset_a": (-3.0, 3.0),
+        "sensor.offset_b": (-3.0, 3.0),
+        "stage1.phase": (-math.pi, math.pi),
+        "stage2.phase": (-math.pi, math.pi),
+        "motor.psi_f": (0.0266, 0.0294),
+        "motor.R_s": (0.0108, 0.0132),
+        "motor.L_d": (0.09e-3, 0.11e-3),
+        "motor.L_q": (0.117e-3, 0.143e-3),
+    })
+
+    def sample(self, rng: np.random.Generator) -> dict[str, float]:
+        return {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in self.ranges.items()}
+
+
+# Operating-point range of scenario="random": speed (rpm) x motor torque (N·m), uniform,
+# restricted to points within the voltage limit.
+RANDOM_SPEED_RPM = (300.0, 3000.0)
+RANDOM_TORQUE_NM = (2.0, 25.0)
