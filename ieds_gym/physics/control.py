@@ -18,6 +18,35 @@ from .motor import SQRT3, inv_clarke, inv_park, inverter_error_ab, sample_curren
 
 
 @njit(cache=True)
+def sample_into(x, c, p) -> None:
+    """Write what the controller measures at state x into ``c`` (C_ID_M .. C_TE_EST, C_TH_E,
+    C_W_M) and the current references the speed PI will produce from it, without updating any
+    integrator. Called at the end of every period, so ``c`` always holds the sample the next
+    control update will use: the observation an agent acts on has the same one-period delay to
+    the inverter as the current PI.
+    """
+    pp = p[L.P_POLE_PAIRS]
+    th_e = pp * x[L.X_TH0]
+    w_m = x[L.X_OM0]
+    s = math.sin(th_e)
+    co = math.cos(th_e)
+    i_al, i_be = inv_park(x[L.X_ID], x[L.X_IQ], s, co)
+    ia, ib, _ = inv_clarke(i_al, i_be)
+    id_m, iq_m = sample_currents(ia, ib, s, co, p)
+    tmax = p[L.P_TMAX]
+    e_w = c[L.C_WREF] - w_m
+    iw = min(max(c[L.C_INT_W] + p[L.P_KIW] * p[L.P_TS] * e_w, -tmax), tmax)
+    t_ref = min(max(p[L.P_KPW] * e_w + iw, -tmax), tmax)
+    c[L.C_ID_M] = id_m
+    c[L.C_IQ_M] = iq_m
+    c[L.C_ID_REF] = 0.0
+    c[L.C_IQ_REF] = t_ref / p[L.P_KT]
+    c[L.C_TH_E] = th_e
+    c[L.C_W_M] = w_m
+    c[L.C_TE_EST] = torque(id_m, iq_m, p)
+
+
+@njit(cache=True)
 def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
     """Sample at the start of a control period and update the controller state ``c`` in place.
 

@@ -16,7 +16,7 @@ import math
 from numba import njit, prange
 
 from . import layout as L
-from .control import control_update
+from .control import control_update, sample_into
 from .drivetrain import mechanical_derivs
 from .motor import current_derivs, park, torque
 
@@ -139,7 +139,10 @@ def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
     rec[L.R_IQ_REF] = c[L.C_IQ_REF]
     rec[L.R_TE_EST] = c[L.C_TE_EST]
     c[L.C_K] += 1.0
-    return check_state(x, p)
+    st = check_state(x, p)
+    if st == L.ST_OK:
+        sample_into(x, c, p)  # the sample at t_(k+1): what the observation and next update see
+    return st
 
 
 @njit(cache=True)

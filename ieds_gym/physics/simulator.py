@@ -9,6 +9,7 @@ import numpy as np
 
 from . import layout as L
 from .equilibrium import equilibrium, load_torque_at_body
+from .control import sample_into
 from .integrate import WORK_SHAPE, run_lane
 from .linear import max_stable_dt
 from .params import IEDSParams, ParameterError
@@ -130,6 +131,7 @@ class Simulator:
         check_operating_point(self.params, speed_rpm, torque_nm)
         self.speed_rpm, self.torque_nm = float(speed_rpm), float(torque_nm)
         self.x, self.c = equilibrium(self.p, speed_rpm * RPM, torque_nm, theta_m)
+        sample_into(self.x, self.c, self.p)
         self.base_ext = np.zeros(L.N_EXT)
         self.base_ext[7] = -load_torque_at_body(self.p, torque_nm)
 
