@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import layout as L
-from .equilibrium import equilibrium, load_torque_at_body
 from .control import sample_into
+from .equilibrium import equilibrium, load_torque_at_body, mean_inverter_error_dq
 from .integrate import WORK_SHAPE, run_lane
 from .linear import max_stable_dt
 from .params import IEDSParams, ParameterError
@@ -58,38 +58,52 @@ def check_dt(params: IEDSParams, dt: float) -> int:
     return n
 
 
-def check_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float) -> None:
-    """Refuse operating points beyond the drive's speed, current or voltage capability."""
-    m, inv = params.motor, params.inverter
-    lo = SPEED_RANGE_RPM[0]
-    hi = m.rated_speed_rpm
-    if not (math.isfinite(speed_rpm) and lo <= speed_rpm <= hi):
-        raise ParameterError(f"speed_rpm = {speed_rpm!r} rpm is outside the allowed range "
-                             f"[{lo}, {hi}] rpm")
-    if not (math.isfinite(torque_nm) and 0.0 <= torque_nm <= m.peak_torque):
-        raise ParameterError(f"torque_nm = {torque_nm!r} N·m is outside the drive's current "
-                             f"capability [0, {m.peak_torque}] N·m (peak torque)")
+def steady_voltage(params: IEDSParams, speed_rpm: float, torque_nm: float) -> float:
+    """Magnitude (V) of the d-q voltage command the FOC needs in steady state with i_d = 0,
+    including the mean inverter error it must compensate."""
+    m = params.motor
     w_e = m.pole_pairs * speed_rpm * RPM
     i_q = torque_nm / m.K_t
-    u_d = -w_e * m.L_q * i_q
-    u_q = m.R_s * i_q + w_e * m.psi_f
-    u = math.hypot(u_d, u_q) + 1.3 * inv.deadtime_error
+    ed, eq = mean_inverter_error_dq(params.lower(params.control.T_s), 0.0, i_q)
+    return math.hypot(-w_e * m.L_q * i_q - ed, m.R_s * i_q + w_e * m.psi_f - eq)
+
+
+def check_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float) -> None:
+    """Refuse operating points beyond the drive's speed, current or voltage capability.
+
+    Raises:
+        ParameterError: naming the field, the value and the allowed range.
+    """
+    m, inv = params.motor, params.inverter
+    lo, hi = SPEED_RANGE_RPM[0], m.rated_speed_rpm
+    if not (isinstance(speed_rpm, (int, float)) and math.isfinite(speed_rpm)
+            and lo <= speed_rpm <= hi):
+        raise ParameterError(f"speed_rpm = {speed_rpm!r} rpm is outside the allowed range "
+                             f"[{lo}, {hi}] rpm")
+    if not (isinstance(torque_nm, (int, float)) and math.isfinite(torque_nm)
+            and 0.0 <= torque_nm <= m.peak_torque):
+        raise ParameterError(f"torque_nm = {torque_nm!r} N·m is outside the drive's current "
+                             f"capability [0, {m.peak_torque}] N·m (peak torque)")
     u_lim = VOLTAGE_HEADROOM * inv.u_max
+    u = steady_voltage(params, speed_rpm, torque_nm)
     if u > u_lim:
-        # largest torque at this speed within the limit (bisection on the same expression)
-        a, b = 0.0, torque_nm
-        for _ in range(50):
-            t = 0.5 * (a + b)
-            iq = t / m.K_t
-            if math.hypot(w_e * m.L_q * iq, m.R_s * iq + w_e * m.psi_f) + 1.3 * inv.deadtime_error \
-                    <= u_lim:
-                a = t
-            else:
-                b = t
+        a, b = 0.0, float(torque_nm)  # largest feasible torque at this speed
+        if steady_voltage(params, speed_rpm, 0.0) > u_lim:
+            t_txt = "none at this speed"
+        else:
+            for _ in range(40):
+                mid = 0.5 * (a + b)
+                a, b = (mid, b) if steady_voltage(params, speed_rpm, mid) <= u_lim else (a, mid)
+            t_txt = f"[0, {a:.1f}] N·m at this speed"
+        a, b = lo, float(speed_rpm)  # largest feasible speed at this torque
+        for _ in range(40):
+            mid = 0.5 * (a + b)
+            a, b = (mid, b) if steady_voltage(params, mid, torque_nm) <= u_lim else (a, mid)
         raise ParameterError(
             f"operating point speed_rpm = {speed_rpm} rpm, torque_nm = {torque_nm} N·m needs "
             f"{u:.1f} V, beyond the drive's voltage limit {u_lim:.1f} V ({VOLTAGE_HEADROOM:.0%} "
-            f"of U_dc/sqrt3, no field weakening); allowed torque at this speed: [0, {a:.1f}] N·m")
+            f"of U_dc/sqrt3, no field weakening); allowed torque: {t_txt}; allowed speed at "
+            f"this torque: [{lo}, {a:.0f}] rpm")
 
 
 @dataclass
