@@ -63,7 +63,8 @@ class MotorParams:
     """PMSM in the d-q frame (Cui 2025, eq. 3-7; Table 2)."""
 
     pole_pairs: int = _f(4, "-", "Table 2", lo=1, hi=50)
-    R_s: float = _f(0.012, "ohm", "assumed: MODEL_NOTES s.1, fits Table 2 (115 V, 30 N·m, 4775 rpm)",
+    R_s: float = _f(0.012, "ohm",
+                    "assumed: MODEL_NOTES s.1, fits Table 2 (115 V, 30 N·m, 4775 rpm)",
                     lo=0.0, lo_open=True)
     L_d: float = _f(0.10e-3, "H", "assumed: MODEL_NOTES s.1", lo=0.0, lo_open=True)
     L_q: float = _f(0.13e-3, "H", "assumed: MODEL_NOTES s.1", lo=0.0, lo_open=True)
