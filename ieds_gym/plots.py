@@ -40,6 +40,9 @@ def _time_and_spectrum(ax_t, ax_f, t, ys, labels, unit, fmax=1000.0, t_span=0.1,
     ax_t.set_ylabel(unit)
     ax_f.set_xlabel("f [Hz]")
     ax_f.set_ylabel(f"amplitude [{unit}]")
+    ax_f.set_yscale("log")  # gear-mesh lines sit decades below the current harmonics
+    top = ax_f.get_ylim()[1]
+    ax_f.set_ylim(top * 1e-5, top * 2)
     if markers:
         for name, fr in markers.items():
             if fr <= fmax:
