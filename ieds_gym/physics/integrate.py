@@ -91,14 +91,23 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
     return loss
 
 
+# A mesh deflection beyond this many half-backlashes means the gears have diverged (normal
+# operation: b + F/k, a few percent above b).
+MESH_DIVERGENCE_FACTOR = 20.0
+
+
 @njit(cache=True)
-def check_state(x, p) -> int:
-    """Status code (layout.ST_*) of a state: finite, current below the abort limit, meshes sane."""
+def check_state(x, p, aux) -> int:
+    """Status code (layout.ST_*): finite state, current below the abort limit, and mesh
+    deflections (``aux``, from the last right-hand-side evaluation) within 20 half-backlashes."""
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
             return L.ST_NONFINITE
     if x[L.X_ID] * x[L.X_ID] + x[L.X_IQ] * x[L.X_IQ] > p[L.P_IABORT] * p[L.P_IABORT]:
         return L.ST_OVERCURRENT
+    if (abs(aux[L.A_DELTA1]) > MESH_DIVERGENCE_FACTOR * p[L.P_MESH1 + L.M_B]
+            or abs(aux[L.A_DELTA2]) > MESH_DIVERGENCE_FACTOR * p[L.P_MESH2 + L.M_B]):
+        return L.ST_MESH
     return L.ST_OK
 
 
@@ -139,7 +148,7 @@ def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
     rec[L.R_IQ_REF] = c[L.C_IQ_REF]
     rec[L.R_TE_EST] = c[L.C_TE_EST]
     c[L.C_K] += 1.0
-    st = check_state(x, p)
+    st = check_state(x, p, work[_W_AUX])
     if st == L.ST_OK:
         sample_into(x, c, p)  # the sample at t_(k+1): what the observation and next update see
     return st

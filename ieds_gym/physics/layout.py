@@ -53,7 +53,7 @@ N_CTRL = 22
 ST_OK, ST_NONFINITE, ST_OVERCURRENT, ST_MESH = 0, 1, 2, 3
 STATUS_TEXT = {ST_OK: "ok", ST_NONFINITE: "state became non-finite",
                ST_OVERCURRENT: "phase current above the abort limit",
-               ST_MESH: "mesh deflection beyond 20x backlash (gears diverged)"}
+               ST_MESH: "mesh deflection beyond 20 half-backlashes (gears diverged)"}
 
 # -------------------------------------------------------------- external inputs (E) ---
 # External torques held over a control period, N·m, on each torsional DOF, positive in the

@@ -1,0 +1,217 @@
+"""The environment's per-step kernel: one agent step of one drive, and its prange batch.
+
+``lane_step`` holds the action for ``n_periods`` control periods, calling the physics kernel
+:func:`ieds_gym.physics.integrate.step_period` once per period, updates the moving means over one
+electrical period, evaluates the reward terms of :mod:`ieds_gym.tasks` and writes the next
+observation. ``batch_step`` is a ``prange`` loop over the very same ``lane_step``, so every lane
+of :class:`~ieds_gym.envs.vector.IEDSVectorEnv` equals :class:`~ieds_gym.envs.drive_env.IEDSEnv`
+bit for bit (no fastmath anywhere).
+
+All per-lane data lives in a few flat arrays so that one step is one call with few arguments
+(numba's dispatch cost grows with the argument count):
+
+* ``s`` (N_LANE,) float64, the lane state: physics state x and controller c (layout.X_*, C_*),
+  then the moving-mean sums, buffer index and fill count, window, ext-segment pointer and count,
+  previous action, status and a scratch vector (indices S_* below);
+* ``k`` (N_CONST,) float64, the lane constants: lowered parameters (layout.P_*), then
+  max_voltage, the four reward weights and the nine bearing-channel weights (K_*);
+* ``work`` layout WORK_SHAPE, the physics scratch;
+* ``buf`` (N_CH, cap) float64, circular buffers of the last W samples of Te and the 9 bearing
+  forces (cap >= W);
+* ``seg`` (n_seg_max, 1 + N_EXT) float64, the external torque as piecewise-constant segments:
+  column 0 the first control period (index k) of the segment, columns 1: the torques (N·m) held
+  from there on, steady body load included;
+* ``rec`` (cap_rec, N_REC) float64, the records of the periods of the step (layout.R_*);
+* ``obs`` (N_OBS,) float32, the observation, overwritten only with finite values;
+* ``out`` (N_OUT,) float64, the step's reward, terms, status and bookkeeping (Q_*).
+
+Caching: numba's on-disk cache (``cache=True``) is keyed on this file only; it does not see
+edits to the kernels called from here (:mod:`ieds_gym.tasks`, :mod:`ieds_gym.physics`). After
+changing those, delete ``ieds_gym/envs/__pycache__/_kernels.*.nb?`` (or touch this file).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from ..physics import layout as L
+from ..physics.integrate import step_period
+from ..tasks import (
+    action_effort_term,
+    bearing_force_term,
+    build_observation,
+    clip_action,
+    failure_term,
+    torque_ripple_term,
+)
+
+# ----------------------------------------------------------------------- lane state (S) ---
+S_X = 0
+S_C = S_X + L.N_STATE
+S_SUM = S_C + L.N_CTRL  # 10 running sums: Te, then the 9 bearing forces
+S_IDX = S_SUM + 10  # next write position in the circular buffers
+S_CNT = S_IDX + 1  # samples in the buffers (<= W)
+S_W = S_CNT + 1  # window: samples in one electrical period
+S_SEG = S_W + 1  # current ext segment
+S_NSEG = S_SEG + 1  # segments in use
+S_PREV_D = S_NSEG + 1  # clipped action of the last step, -1..1
+S_PREV_Q = S_PREV_D + 1
+S_STATUS = S_PREV_Q + 1  # layout.ST_* of the last period run
+S_DEV = S_STATUS + 1  # scratch: 9 bearing-force deviations
+N_LANE = S_DEV + 9
+
+# ------------------------------------------------------------------- lane constants (K) ---
+K_P = 0
+K_VMAX = L.N_PARAMS  # max_voltage, V
+K_W_TR = K_VMAX + 1  # reward weights, in tasks.REWARD_TERMS order
+K_W_BF = K_W_TR + 1
+K_W_AE = K_W_BF + 1
+K_W_FAIL = K_W_AE + 1
+K_BFW = K_W_FAIL + 1  # 9 bearing-channel weights
+N_CONST = K_BFW + 9
+
+# ------------------------------------------------------------------------- outputs (Q) ---
+Q_REWARD = 0
+Q_TR, Q_BF, Q_AE, Q_FAIL = 1, 2, 3, 4  # reward terms, tasks.REWARD_TERMS order
+Q_STATUS = 5
+Q_NDONE = 6  # control periods run
+Q_LAST = 7  # row of rec holding the last period run
+N_OUT = 8
+
+N_CH = 10  # moving-mean channels: Te and the 9 bearing forces
+SEG_COLS = 1 + L.N_EXT
+
+
+@njit(cache=True)
+def lane_step(s, k, work, buf, seg, rec, a_d: float, a_q: float, n_periods: int, obs,
+              out) -> int:
+    """Advance one drive by ``n_periods`` control periods with the action held.
+
+    Args:
+        s, k, work, buf, seg, rec, obs, out: the lane's arrays (module docstring).
+        a_d, a_q: the action in [-1, 1] (clipped here), times max_voltage = the compensation
+            voltage added to the d and q current-loop outputs, V.
+        n_periods: control periods to run (the env's action_period; the pre-roll at reset).
+            Records go to ``rec[j % cap_rec]``.
+
+    Returns:
+        The status (layout.ST_*). On a failure the step stops after the failing period (its
+        record is written and counted), the rows of ``rec`` not run are NaN, and ``obs`` keeps
+        its last finite value. A lane whose status is already non-zero is not advanced.
+    """
+    x = s[S_X:S_X + L.N_STATE]
+    c = s[S_C:S_C + L.N_CTRL]
+    p = k[K_P:K_P + L.N_PARAMS]
+    status = int(s[S_STATUS])
+    if status != L.ST_OK:
+        for i in range(N_OUT):
+            out[i] = 0.0
+        out[Q_STATUS] = status
+        return status
+    ad = clip_action(a_d)
+    aq = clip_action(a_q)
+    vmax = k[K_VMAX]
+    comp_d = ad * vmax
+    comp_q = aq * vmax
+    w = int(s[S_W])
+    cap = rec.shape[0]
+    bfw = k[K_BFW:K_BFW + 9]
+    dev = s[S_DEV:S_DEV + 9]
+    acc_tr = 0.0
+    acc_bf = 0.0
+    nd = 0
+    last = 0
+    st = L.ST_OK
+    for j in range(n_periods):
+        # external torque of this period: the segment holding period index c[C_K]
+        kk = c[L.C_K]
+        ptr = int(s[S_SEG])
+        nseg = int(s[S_NSEG])
+        while ptr + 1 < nseg and seg[ptr + 1, 0] <= kk:
+            ptr += 1
+        s[S_SEG] = ptr
+        last = j % cap
+        r = rec[last]
+        st = step_period(x, c, p, comp_d, comp_q, seg[ptr, 1:], r, work)
+        nd += 1
+        # moving means over the last w samples (the present one included)
+        idx = int(s[S_IDX])
+        cnt = int(s[S_CNT])
+        full = cnt >= w
+        inv = 1.0 / (w if full else cnt + 1)
+        v = r[L.R_TE]
+        if full:
+            s[S_SUM] += v - buf[0, idx]
+        else:
+            s[S_SUM] += v
+        buf[0, idx] = v
+        te_mean = s[S_SUM] * inv
+        for ch in range(9):
+            v = r[L.R_FB0 + ch]
+            if full:
+                s[S_SUM + 1 + ch] += v - buf[1 + ch, idx]
+            else:
+                s[S_SUM + 1 + ch] += v
+            buf[1 + ch, idx] = v
+            dev[ch] = v - s[S_SUM + 1 + ch] * inv
+        acc_tr += torque_ripple_term(r[L.R_TE], te_mean)
+        acc_bf += bearing_force_term(dev, bfw)
+        idx += 1
+        if idx >= w:
+            idx = 0
+            # the buffers are full here: re-sum them so rounding cannot drift over long runs
+            for ch in range(N_CH):
+                t = 0.0
+                for i in range(w):
+                    t += buf[ch, i]
+                s[S_SUM + ch] = t
+        s[S_IDX] = idx
+        s[S_CNT] = min(cnt + 1, w)
+        if st != L.ST_OK:
+            break
+    for j in range(nd, cap):
+        for i in range(L.N_REC):
+            rec[j, i] = math.nan
+    tr = acc_tr / nd if nd > 0 else 0.0
+    bf = acc_bf / nd if nd > 0 else 0.0
+    ae = action_effort_term(ad, aq)
+    fail = failure_term(st)
+    out[Q_TR] = tr
+    out[Q_BF] = bf
+    out[Q_AE] = ae
+    out[Q_FAIL] = fail
+    out[Q_REWARD] = -(k[K_W_TR] * tr + k[K_W_BF] * bf + k[K_W_AE] * ae + k[K_W_FAIL] * fail)
+    out[Q_STATUS] = st
+    out[Q_NDONE] = nd
+    out[Q_LAST] = last
+    s[S_PREV_D] = ad
+    s[S_PREV_Q] = aq
+    s[S_STATUS] = st
+    build_observation(c, ad, aq, obs)
+    return st
+
+
+@njit(cache=True, parallel=True)
+def batch_step(S, K, WORK, BUF, SEG, REC, A, n_periods: int, active, OBS, OUT) -> None:
+    """``lane_step`` over the lanes with ``active[i]``, in parallel; arrays carry a lane axis.
+
+    S (N, N_LANE), K (N, N_CONST), WORK (N, *WORK_SHAPE), BUF (N, N_CH, cap),
+    SEG (N, n_seg_max, SEG_COLS), REC (N, cap_rec, N_REC), A (N, 2) actions, active (N,) bool,
+    OBS (N, N_OBS) float32, OUT (N, N_OUT). Inactive lanes are left untouched.
+    """
+    for i in prange(S.shape[0]):
+        if active[i]:
+            lane_step(S[i], K[i], WORK[i], BUF[i], SEG[i], REC[i], A[i, 0], A[i, 1], n_periods,
+                      OBS[i], OUT[i])
+
+
+@njit(cache=True)
+def all_finite(a) -> bool:
+    """True when every element of the (N, 2) action array is finite (cheaper than numpy's
+    ufunc reductions on small arrays)."""
+    for v in a.flat:
+        if not math.isfinite(v):
+            return False
+    return True

@@ -1,0 +1,310 @@
+"""The task layer: what the agent sees, what it is scored on, how its action becomes volts.
+
+Between the physics (SI, float64, :mod:`ieds_gym.physics`) and the Gymnasium environments
+(:mod:`ieds_gym.envs`). Everything here is a public constant or a pure function, so a classical
+controller, an evaluator and the environments all read one definition:
+
+* the observation layout (``OBS_*``) with the public scale of every element, and
+  :func:`decode_observation` to turn an observation back into amperes, rad/s and N·m;
+* the reward terms, each a pure ``@njit`` function of physical signals (``*_term``), their
+  normalising scales and default weights;
+* the action scaling (:func:`clip_action`, :func:`action_to_voltage`).
+
+The numba functions are called inside the environment's per-step kernel
+(:mod:`ieds_gym.envs._kernels`) and can be called from Python with floats just as well.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from .physics import layout as L
+
+__all__ = [
+    "ACTION_EFFORT_WEIGHT",
+    "BEARING_DIRECTIONS",
+    "BEARING_FORCE_SCALE",
+    "CURRENT_SCALE",
+    "DEFAULT_REWARD_WEIGHTS",
+    "FAILURE_WEIGHT",
+    "N_OBS",
+    "OBS_BOUND",
+    "OBS_HIGH",
+    "OBS_LOW",
+    "OBS_NAMES",
+    "OBS_SCALES",
+    "OBS_UNITS",
+    "REWARD_MODES",
+    "REWARD_TERMS",
+    "SPEED_SCALE",
+    "TERM_CAP",
+    "TORQUE_RIPPLE_SCALE",
+    "TORQUE_SCALE",
+    "action_effort_term",
+    "action_to_voltage",
+    "bearing_channel_weights",
+    "bearing_force_term",
+    "build_observation",
+    "clip_action",
+    "decode_observation",
+    "failure_term",
+    "moving_mean_window",
+    "torque_ripple_term",
+]
+
+# ------------------------------------------------------------------------ observation ---
+#: Current scale, A: measured and reference d-q currents are divided by it. 100 A is 1.7x the
+#: Condition 1 q current (59.5 A at 10 N·m) and 0.56x the rated-torque current (178 A).
+CURRENT_SCALE: float = 100.0
+#: Mechanical speed scale, rad/s (500 rad/s = 4775 rpm, the rated speed of the paper motor).
+SPEED_SCALE: float = 500.0
+#: Torque scale, N·m (the rated torque of the paper motor, Table 2).
+TORQUE_SCALE: float = 30.0
+#: Bound of the scaled physical elements: they are clipped to [-OBS_BOUND, OBS_BOUND], which
+#: normal operation never reaches (10 x CURRENT_SCALE = 1000 A; the over-current abort is at
+#: 1310 A for the paper preset, so only a failing step can be clipped).
+OBS_BOUND: float = 10.0
+
+# index constants (the kernel reads them as compile-time constants)
+O_ID_M, O_IQ_M, O_ID_REF, O_IQ_REF = 0, 1, 2, 3
+O_SIN1, O_COS1, O_SIN6, O_COS6, O_SIN12, O_COS12 = 4, 5, 6, 7, 8, 9
+O_W_M = 10
+O_TE_EST = 11
+O_PREV_D, O_PREV_Q = 12, 13
+N_OBS = 14
+
+#: Name of every observation element, in order.
+OBS_NAMES: tuple[str, ...] = (
+    "i_d_meas", "i_q_meas", "i_d_ref", "i_q_ref",
+    "sin_theta_e", "cos_theta_e", "sin_6theta_e", "cos_6theta_e",
+    "sin_12theta_e", "cos_12theta_e",
+    "omega_m", "Te_est", "prev_action_d", "prev_action_q",
+)
+#: Physical unit of every element after multiplying by its scale.
+OBS_UNITS: tuple[str, ...] = (
+    "A", "A", "A", "A", "-", "-", "-", "-", "-", "-", "rad/s", "N·m", "-", "-",
+)
+#: physical value = observation x OBS_SCALES (float64, shape (N_OBS,)). The previous action
+#: is in action units: multiply by the env's ``max_voltage`` for volts.
+OBS_SCALES: np.ndarray = np.array(
+    [CURRENT_SCALE] * 4 + [1.0] * 6 + [SPEED_SCALE, TORQUE_SCALE, 1.0, 1.0])
+OBS_SCALES.setflags(write=False)
+_PHYS = np.array([1] * 4 + [0] * 6 + [1, 1, 0, 0], dtype=bool)
+#: Bounds of the observation Box (float32): +-OBS_BOUND for scaled physical signals, +-1 for
+#: sin/cos and the previous action.
+OBS_HIGH: np.ndarray = np.where(_PHYS, OBS_BOUND, 1.0).astype(np.float32)
+OBS_LOW: np.ndarray = -OBS_HIGH
+OBS_HIGH.setflags(write=False)
+OBS_LOW.setflags(write=False)
+
+_INV_I = 1.0 / CURRENT_SCALE
+_INV_W = 1.0 / SPEED_SCALE
+_INV_T = 1.0 / TORQUE_SCALE
+
+
+@njit(cache=True, inline="always")
+def _clip(v: float, lo: float, hi: float) -> float:
+    return min(max(v, lo), hi)
+
+
+@njit(cache=True)
+def build_observation(c, prev_d: float, prev_q: float, out) -> bool:
+    """Write the observation from the controller's samples into ``out``; keep it if not finite.
+
+    Args:
+        c: controller state (layout.N_CTRL,), as left by ``step_period``: the signals sampled
+            at the end of the last control period (the sample the next control update uses).
+        prev_d, prev_q: the (clipped) action applied over the last agent step, in [-1, 1].
+        out: observation (N_OBS,) float32, overwritten only when every element is finite.
+
+    Returns:
+        True when ``out`` was written, False when a sample was not finite (``out`` unchanged).
+    """
+    th = c[L.C_TH_E]
+    v0 = c[L.C_ID_M] * _INV_I
+    v1 = c[L.C_IQ_M] * _INV_I
+    v2 = c[L.C_ID_REF] * _INV_I
+    v3 = c[L.C_IQ_REF] * _INV_I
+    v10 = c[L.C_W_M] * _INV_W
+    v11 = c[L.C_TE_EST] * _INV_T
+    if not (math.isfinite(th) and math.isfinite(v0) and math.isfinite(v1)
+            and math.isfinite(v2) and math.isfinite(v3) and math.isfinite(v10)
+            and math.isfinite(v11) and math.isfinite(prev_d) and math.isfinite(prev_q)):
+        return False
+    b = OBS_BOUND
+    out[O_ID_M] = _clip(v0, -b, b)
+    out[O_IQ_M] = _clip(v1, -b, b)
+    out[O_ID_REF] = _clip(v2, -b, b)
+    out[O_IQ_REF] = _clip(v3, -b, b)
+    out[O_SIN1] = math.sin(th)
+    out[O_COS1] = math.cos(th)
+    out[O_SIN6] = math.sin(6.0 * th)
+    out[O_COS6] = math.cos(6.0 * th)
+    out[O_SIN12] = math.sin(12.0 * th)
+    out[O_COS12] = math.cos(12.0 * th)
+    out[O_W_M] = _clip(v10, -b, b)
+    out[O_TE_EST] = _clip(v11, -b, b)
+    out[O_PREV_D] = prev_d
+    out[O_PREV_Q] = prev_q
+    return True
+
+
+def decode_observation(obs: npt.ArrayLike, max_voltage: float | None = None) -> dict[str, Any]:
+    """Turn observations back into physical signals.
+
+    Args:
+        obs: one observation (N_OBS,) or a batch (..., N_OBS).
+        max_voltage: the env's ``max_voltage`` in V; when given, the previous action is also
+            returned in volts (``comp_d``, ``comp_q``).
+
+    Returns:
+        Float64 arrays of shape ``obs.shape[:-1]`` (0-d for one observation): ``i_d_meas``,
+        ``i_q_meas``, ``i_d_ref``, ``i_q_ref`` (A, the controller's sampled, offset-corrupted
+        currents and its references), ``theta_e`` (rad in (-pi, pi], the sampled electrical
+        angle), the six sin/cos entries as observed, ``omega_m`` (rad/s), ``speed_rpm``,
+        ``Te_est`` (N·m, torque from the sampled currents), ``prev_action_d``/``_q`` (-1..1)
+        and, with ``max_voltage``, ``comp_d``/``comp_q`` (V).
+
+    Raises:
+        ValueError: last axis not of length N_OBS.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    if o.ndim == 0 or o.shape[-1] != N_OBS:
+        raise ValueError(f"obs must have shape (..., {N_OBS}); got {o.shape}")
+    phys = o * OBS_SCALES
+    out: dict[str, Any] = {name: phys[..., i] for i, name in enumerate(OBS_NAMES)}
+    out["theta_e"] = np.arctan2(o[..., O_SIN1], o[..., O_COS1])
+    out["speed_rpm"] = phys[..., O_W_M] * (60.0 / (2.0 * math.pi))
+    if max_voltage is not None:
+        out["comp_d"] = phys[..., O_PREV_D] * float(max_voltage)
+        out["comp_q"] = phys[..., O_PREV_Q] * float(max_voltage)
+    return out
+
+
+# ----------------------------------------------------------------------------- action ---
+@njit(cache=True)
+def clip_action(a: float) -> float:
+    """One action element clipped to [-1, 1] (out-of-range actions are clipped, not refused)."""
+    return min(max(a, -1.0), 1.0)
+
+
+def action_to_voltage(action: npt.ArrayLike, max_voltage: float) -> np.ndarray:
+    """Compensation voltage (2,) in V (d, q) for an action: clip to [-1, 1], times max_voltage.
+
+    The voltage is added to the d and q current-loop outputs (Cui 2025, Fig. 19) and held for
+    ``action_period`` control periods.
+    """
+    return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0) * float(max_voltage)
+
+
+# ---------------------------------------------------------------------------- rewards ---
+#: Torque-ripple scale, N·m. Uncompensated Condition 1 (Te std 0.65 N·m) gives a mean term of
+#: about 0.43.
+TORQUE_RIPPLE_SCALE: float = 1.0
+#: Bearing-force scale, N. Uncompensated Condition 1 gives a mean z-direction term of about 0.6
+#: (dynamic bearing-force std 3.8, 10.9 and 7.1 N on shafts 1-3).
+BEARING_FORCE_SCALE: float = 10.0
+#: Per-period terms are capped here so that the reward stays finite even when a failing step
+#: produces huge (but finite) forces.
+TERM_CAP: float = 1e6
+#: Default weight of the action-effort term: small against the ripple terms (a 1.5 V injection
+#: costs 0.01 x 0.15^2 = 2e-4 per step against ~0.4 of uncompensated ripple).
+ACTION_EFFORT_WEIGHT: float = 0.01
+#: Default weight of the failure term (1 on a terminating step): a failure costs about half a
+#: default-length episode of uncompensated Condition 1 ripple (0.43 x 5000 = 2150), so that
+#: ending the episode early is never a way to escape the per-step cost.
+FAILURE_WEIGHT: float = 1000.0
+
+#: Reward terms, in the order of the kernel's output.
+REWARD_TERMS: tuple[str, ...] = ("torque_ripple", "bearing_force", "action_effort", "failure")
+#: Reward modes (the registered ids) and their default weights.
+REWARD_MODES: tuple[str, ...] = ("torque_ripple", "bearing_force")
+DEFAULT_REWARD_WEIGHTS: dict[str, dict[str, float]] = {
+    "torque_ripple": {"torque_ripple": 1.0, "bearing_force": 0.0,
+                      "action_effort": ACTION_EFFORT_WEIGHT, "failure": FAILURE_WEIGHT},
+    "bearing_force": {"torque_ripple": 0.0, "bearing_force": 1.0,
+                      "action_effort": ACTION_EFFORT_WEIGHT, "failure": FAILURE_WEIGHT},
+}
+#: Allowed ``bearing_directions``: any non-empty combination of the shafts' x (axial),
+#: y (radial) and z (tangential) directions, written in x-y-z order.
+BEARING_DIRECTIONS: tuple[str, ...] = ("x", "y", "z", "xy", "xz", "yz", "xyz")
+
+
+@njit(cache=True)
+def torque_ripple_term(te: float, te_mean: float) -> float:
+    """((Te - mean Te over one electrical period) / TORQUE_RIPPLE_SCALE)^2, capped at TERM_CAP.
+
+    Args:
+        te: true electromagnetic torque (eq. 6 on the true currents), N·m.
+        te_mean: its moving mean over the last electrical period, N·m.
+    """
+    d = (te - te_mean) / TORQUE_RIPPLE_SCALE
+    v = d * d
+    if not (v <= TERM_CAP):  # also catches NaN
+        return TERM_CAP
+    return v
+
+
+@njit(cache=True)
+def bearing_force_term(dev, weights) -> float:
+    """Weighted mean of ((F - mean F over one electrical period) / BEARING_FORCE_SCALE)^2.
+
+    Args:
+        dev: deviations of the 9 dynamic bearing forces from their moving means (9,), N,
+            shaft-major (shaft 1 x, y, z, shaft 2 x, y, z, shaft 3 x, y, z).
+        weights: channel weights (9,) summing to 1 (:func:`bearing_channel_weights`).
+    """
+    s = 0.0
+    for j in range(9):
+        d = dev[j] / BEARING_FORCE_SCALE
+        s += weights[j] * d * d
+    if not (s <= TERM_CAP):
+        return TERM_CAP
+    return s
+
+
+@njit(cache=True)
+def action_effort_term(a_d: float, a_q: float) -> float:
+    """|a|^2 of the clipped action (dimensionless, in [0, 2])."""
+    return a_d * a_d + a_q * a_q
+
+
+@njit(cache=True)
+def failure_term(status: int) -> float:
+    """1.0 on a step that ended in a physical failure (kernel status != ST_OK), else 0.0."""
+    return 0.0 if status == L.ST_OK else 1.0
+
+
+def bearing_channel_weights(directions: str) -> np.ndarray:
+    """Weights (9,) over the bearing-force records for the given directions, summing to 1.
+
+    Raises:
+        ValueError: ``directions`` not one of BEARING_DIRECTIONS.
+    """
+    if directions not in BEARING_DIRECTIONS:
+        raise ValueError(f"bearing_directions = {directions!r} is not allowed; allowed: "
+                         f"{list(BEARING_DIRECTIONS)}")
+    w = np.zeros(9)
+    for shaft in range(3):
+        for k, axis in enumerate("xyz"):
+            if axis in directions:
+                w[3 * shaft + k] = 1.0
+    return w / w.sum()
+
+
+def moving_mean_window(pole_pairs: int, speed_rpm: float, control_period: float) -> int:
+    """Samples in one electrical period at the reference speed: round(60 / (P_n n) / T_s).
+
+    Raises:
+        ValueError: the window would be shorter than 2 samples or not finite.
+    """
+    w = 60.0 / (pole_pairs * speed_rpm) / control_period
+    if not (math.isfinite(w) and w >= 1.5):
+        raise ValueError(f"electrical period at {speed_rpm!r} rpm with {pole_pairs} pole pairs is "
+                         f"{w!r} control periods; the moving mean needs at least 2")
+    return int(round(w))
