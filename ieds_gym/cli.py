@@ -79,6 +79,135 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- policies -------------
+def builtin_policies(include_agents: bool = True) -> list:
+    """The leaderboard's policies: none, the classical baselines, the shipped agents."""
+    from functools import partial
+
+    from .benchmark.evaluator import PolicySpec, ZeroPolicy
+
+    specs = [PolicySpec("none", ZeroPolicy, kind="reference", source="no compensation")]
+    from baselines.policies import CONTROLLER_NAMES, make_policy  # lazy: baselines on top
+
+    for name in CONTROLLER_NAMES:
+        specs.append(PolicySpec(name, partial(make_policy, name), kind="classical",
+                                source=f"baselines.policies.make_policy({name!r})"))
+    if include_agents:
+        try:
+            from agents.policy_io import shipped_policy_specs  # lazy: agents on top
+        except ImportError:
+            shipped_policy_specs = None
+        if shipped_policy_specs is not None:
+            specs.extend(shipped_policy_specs())
+    return specs
+
+
+def user_policy(ref: str):
+    """A PolicySpec from ``module:object`` (an object with ``predict``, or a zero-argument
+    factory/class returning one; optional ``env_kwargs`` attribute) or a saved-model path."""
+    import importlib
+    from pathlib import Path
+
+    from .benchmark.evaluator import PolicyError, PolicySpec
+
+    path = Path(ref)
+    if path.exists():
+        from agents.policy_io import load_policy  # lazy
+
+        pol = load_policy(path)
+        return PolicySpec(path.name, lambda: pol, dict(getattr(pol, "env_kwargs", {}) or {}),
+                          kind="user", source=str(path))
+    if ":" not in ref:
+        raise PolicyError(f"--policy {ref!r}: neither an existing model path nor "
+                          "'module:object'")
+    mod_name, _, attr = ref.partition(":")
+    try:
+        obj = getattr(importlib.import_module(mod_name), attr)
+    except (ImportError, AttributeError) as e:
+        raise PolicyError(f"--policy {ref!r}: cannot import {attr!r} from {mod_name!r}: {e}") \
+            from None
+
+    def make():
+        is_instance = not isinstance(obj, type) and callable(getattr(obj, "predict", None))
+        pol = obj if is_instance else obj()
+        if not callable(getattr(pol, "predict", None)):
+            raise PolicyError(f"--policy {ref!r}: {type(pol).__name__} has no predict method")
+        return pol
+
+    return PolicySpec(attr, make, dict(getattr(obj, "env_kwargs", {}) or {}), kind="user",
+                      source=ref)
+
+
+def _select_policies(names: list[str] | None, users: list[str] | None) -> list:
+    from .benchmark.evaluator import PolicyError
+
+    specs = builtin_policies()
+    if names:
+        known = {s.name: s for s in specs}
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise PolicyError(f"unknown policies {unknown}; built-in: {sorted(known)} (use "
+                              "--user-policy module:object or a model path for others)")
+        keep = set(names) | {"none", "qpmr_ffhc"}
+        specs = [s for s in specs if s.name in keep]
+    for u in users or []:
+        specs.append(user_policy(u))
+    return specs
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    from .benchmark.report import run_leaderboard
+    from .benchmark.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
+
+    seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
+    entries = get_entries(args.scenarios, quick=args.quick)
+    specs = _select_policies(args.policies, args.user_policy)
+    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet)
+    from pathlib import Path
+
+    md = (Path(args.out) / "leaderboard.md").read_text()
+    print(md.split("## Te peak-to-peak reduction")[0] if not args.full else md)
+    print(f"{len(specs)} policies x {len(entries)} entries x {len(seeds)} seeds in "
+          f"{res['meta']['wall_s']:.0f} s; tables and figures in {args.out}/")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .benchmark.evaluator import add_paired_metrics, evaluate
+    from .benchmark.stats import mean_ci
+    from .benchmark.suite import EVAL_SEEDS, get_entries
+
+    specs = {s.name: s for s in builtin_policies()}
+    spec = specs.get(args.policy) or user_policy(args.policy)
+    entry = get_entries([args.scenario])[0]
+    seeds = args.seeds or EVAL_SEEDS[:3]
+    rows = {spec.name: evaluate(spec, entry, seeds)}
+    if spec.name != "none":
+        rows["none"] = evaluate(specs["none"], entry, seeds)
+    add_paired_metrics(rows)
+    out = {"policy": spec.name, "scenario": entry.name, "seeds": list(seeds),
+           "per_seed": rows[spec.name], "summary": {}}
+    keys = [k for k in rows[spec.name][0] if k not in ("seed", "diverged", "reason")] \
+        if not rows[spec.name][0]["diverged"] else []
+    print(f"{spec.name} on {entry.name}, seeds {list(seeds)}: mean [95 % CI]")
+    for k in keys:
+        vals = [r[k] for r in rows[spec.name] if k in r]
+        m, lo, hi = mean_ci(vals)
+        out["summary"][k] = {"mean": m, "ci95_low": lo, "ci95_high": hi}
+        print(f"  {k:22s} {m:10.4f}  [{lo:.4f}, {hi:.4f}]")
+    n_div = sum(r["diverged"] for r in rows[spec.name])
+    if n_div:
+        print(f"  diverged on {n_div} seed(s): {[r['reason'] for r in rows[spec.name]]}")
+    path = Path(args.out)
+    path.mkdir(parents=True, exist_ok=True)
+    (path / f"evaluate_{spec.name}_{entry.name}.json").write_text(json.dumps(out, indent=1))
+    print(f"saved {path}/evaluate_{spec.name}_{entry.name}.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -97,6 +226,28 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-figures", action="store_true")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=cmd_simulate)
+
+    lb = sub.add_parser("leaderboard", help="evaluate every policy on the frozen suite")
+    lb.add_argument("--out", default="out/leaderboard")
+    lb.add_argument("--quick", action="store_true",
+                    help="reduced suite (5 entries, 3 seeds): minutes on a laptop")
+    lb.add_argument("--seeds", type=int, nargs="+", default=None)
+    lb.add_argument("--scenarios", nargs="+", default=None, help="suite entries (default all)")
+    lb.add_argument("--policies", nargs="+", default=None,
+                    help="built-in policies to include (none and qpmr_ffhc are always in)")
+    lb.add_argument("--user-policy", action="append", default=None,
+                    help="module:object or a saved model path; repeatable")
+    lb.add_argument("--full", action="store_true", help="print every table")
+    lb.add_argument("--quiet", action="store_true")
+    lb.set_defaults(func=cmd_leaderboard)
+
+    ev = sub.add_parser("evaluate", help="one policy's metrics on one suite entry")
+    ev.add_argument("--policy", required=True,
+                    help="built-in name, module:object, or a saved model path")
+    ev.add_argument("--scenario", default="condition1")
+    ev.add_argument("--seeds", type=int, nargs="+", default=None)
+    ev.add_argument("--out", default="out/evaluate")
+    ev.set_defaults(func=cmd_evaluate)
     return ap
 
 
@@ -104,7 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except ParameterError as e:
+    except (ParameterError, ValueError, FileNotFoundError) as e:
         print(f"ieds-gym: error: {e}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,226 @@
+"""Run the leaderboard and write ``leaderboard.json``, ``leaderboard.md`` and figures."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate, finite
+from .stats import mean_ci
+from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
+
+ENV_ID = "ieds_gym/TorqueRipple-v0"
+
+
+def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
+                    seeds: Sequence[int] = EVAL_SEEDS, out_dir: str | Path | None = None,
+                    env_id: str = ENV_ID, progress: bool = True) -> dict[str, Any]:
+    """Evaluate every policy on every entry and seed; aggregate; write the outputs.
+
+    ``policies`` must contain "none" (no compensation) and should contain "qpmr_ffhc"
+    (the normalised score's reference).
+    """
+    names = [p.name for p in policies]
+    if "none" not in names:
+        raise ValueError("policies must include 'none' (no compensation): reductions and "
+                         "scores are paired against it")
+    if len(set(names)) != len(names):
+        raise ValueError(f"policy names must be unique: {names}")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(policies) * len(entries), desc="leaderboard", unit="run")
+    t0 = time.perf_counter()
+    per_entry: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    traces: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    for entry in entries:
+        rows: dict[str, list[dict[str, Any]]] = {}
+        for spec in policies:
+            if bar is not None:
+                bar.set_postfix_str(f"{spec.name} @ {entry.name}")
+            rows[spec.name] = evaluate(spec, entry, seeds, env_id,
+                                       traces=traces.setdefault(entry.name, {}),
+                                       trace_name=spec.name)
+            if bar is not None:
+                bar.update(1)
+        add_paired_metrics(rows)
+        per_entry[entry.name] = rows
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - t0
+    result = aggregate(per_entry, policies, entries, seeds, env_id)
+    result["meta"]["wall_s"] = round(wall, 1)
+    if out_dir is not None:
+        write_outputs(result, per_entry, policies, entries, Path(out_dir))
+        for name, tr in traces.items():
+            if name in ("condition1", "sensor_offset"):
+                plot_spectra(tr, name, Path(out_dir) / f"spectra_{name}.png")
+    return result
+
+
+def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
+              policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
+              seeds: Sequence[int], env_id: str) -> dict[str, Any]:
+    records = []
+    for entry in entries:
+        for spec in policies:
+            rows = per_entry[entry.name][spec.name]
+            n_div = sum(r["diverged"] for r in rows)
+            for metric, unit in METRICS.items():
+                vals = finite([r.get(metric) for r in rows])
+                if not vals:
+                    continue
+                m, lo, hi = mean_ci(vals)
+                records.append({
+                    "policy": spec.name, "kind": spec.kind, "scenario": entry.name,
+                    "group": entry.group, "metric": metric, "unit": unit, "mean": m,
+                    "ci95_low": lo, "ci95_high": hi, "n_seeds": len(vals),
+                    "n_diverged": n_div, "seeds": [int(s) for s in seeds], "env_id": env_id,
+                    "suite_version": SUITE_VERSION, "package_version": __version__})
+    overall = []
+    for spec in policies:
+        scores = finite([r.get("score") for e in entries
+                         for r in per_entry[e.name][spec.name]])
+        red = finite([r.get("Te_pp_reduction_pct") for e in entries
+                      for r in per_entry[e.name][spec.name]])
+        n_div = sum(r["diverged"] for e in entries for r in per_entry[e.name][spec.name])
+        row = {"policy": spec.name, "kind": spec.kind, "source": spec.source,
+               "n_diverged": n_div}
+        if scores:
+            row["score_iqm"], row["score_ci95_low"], row["score_ci95_high"] = \
+                mean_ci(scores, statistic="iqm")
+        if red:
+            row["reduction_iqm"], row["reduction_ci95_low"], row["reduction_ci95_high"] = \
+                mean_ci(red, statistic="iqm")
+        overall.append(row)
+    meta = {"suite_version": SUITE_VERSION, "package_version": __version__, "env_id": env_id,
+            "seeds": [int(s) for s in seeds], "entries": [e.name for e in entries],
+            "machine": platform.platform(), "python": platform.python_version()}
+    return {"meta": meta, "records": records, "overall": overall}
+
+
+def _fmt(rec: dict[str, Any] | None, digits: int = 2) -> str:
+    if rec is None:
+        return "-"
+    m, lo, hi = rec["mean"], rec["ci95_low"], rec["ci95_high"]
+    s = f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    if rec.get("n_diverged"):
+        s += f" ({rec['n_diverged']} div.)"
+    return s
+
+
+def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
+    recs = {(r["policy"], r["scenario"], r["metric"]): r for r in result["records"]}
+    meta = result["meta"]
+    pols = [o["policy"] for o in result["overall"]]
+    lines = [f"# ieds-gym leaderboard (suite {meta['suite_version']}, package "
+             f"{meta['package_version']}, {meta['env_id']})", "",
+             f"Seeds: {meta['seeds'][0]}-{meta['seeds'][-1]} ({len(meta['seeds'])}); mean "
+             "[95 % bootstrap CI] over seeds; metrics from the true electromagnetic torque and "
+             "the simulated forces, never from the reward.", "",
+             "## Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC), IQM over all "
+             "entries and seeds", "",
+             "| rank | policy | kind | score IQM [95 % CI] | Te p-p reduction IQM [%] | "
+             "diverged |", "|---|---|---|---|---|---|"]
+    ranked = sorted(result["overall"], key=lambda o: -o.get("score_iqm", -np.inf))
+    for i, o in enumerate(ranked, 1):
+        sc = (f"{o['score_iqm']:.2f} [{o['score_ci95_low']:.2f}, {o['score_ci95_high']:.2f}]"
+              if "score_iqm" in o else "-")
+        rd = (f"{o['reduction_iqm']:.1f} [{o['reduction_ci95_low']:.1f}, "
+              f"{o['reduction_ci95_high']:.1f}]" if "reduction_iqm" in o else "-")
+        lines.append(f"| {i} | {o['policy']} | {o['kind']} | {sc} | {rd} | {o['n_diverged']} |")
+    lines += ["", "## Te peak-to-peak reduction vs no compensation [%], per entry", ""]
+    lines.append("| policy | " + " | ".join(e.name for e in entries) + " |")
+    lines.append("|---" * (len(entries) + 1) + "|")
+    for p in pols:
+        cells = [_fmt(recs.get((p, e.name, "Te_pp_reduction_pct")), 1) for e in entries]
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    for e in entries:
+        lines += ["", f"## {e.name} ({e.scenario.description or e.scenario.name}; "
+                  f"{e.group})", ""]
+        cols = ["Te_pp", "Te_ac_rms", "Te_line_f_s", "Te_line_6f_s", "Te_line_12f_s",
+                "Fb1z_ac_rms", "Fb2z_ac_rms", "Fb3z_ac_rms", "F_mesh1_ac_rms",
+                "F_mesh2_ac_rms", "Te_mean_error", "comp_rms"]
+        lines.append("| policy | " + " | ".join(f"{c} [{METRICS[c]}]" for c in cols) + " |")
+        lines.append("|---" * (len(cols) + 1) + "|")
+        for p in pols:
+            cells = [_fmt(recs.get((p, e.name, c)), 3) for c in cols]
+            lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(result: dict[str, Any], per_entry: dict[str, Any],
+                  policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
+                  out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "leaderboard.json").write_text(json.dumps(result, indent=1, sort_keys=True))
+    (out / "leaderboard.md").write_text(markdown(result, entries))
+    (out / "per_seed.json").write_text(json.dumps(per_entry, indent=1, sort_keys=True))
+    plot_ranking(result, out / "ranking.png")
+
+
+def plot_ranking(result: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [o for o in result["overall"] if "score_iqm" in o]
+    rows.sort(key=lambda o: o["score_iqm"])
+    if not rows:
+        return
+    fig, ax = plt.subplots(figsize=(7, 0.45 * len(rows) + 1.2))
+    y = np.arange(len(rows))
+    m = np.array([o["score_iqm"] for o in rows])
+    lo = m - np.array([o["score_ci95_low"] for o in rows])
+    hi = np.array([o["score_ci95_high"] for o in rows]) - m
+    ax.barh(y, m, xerr=[lo, hi], color="tab:blue", alpha=0.7, capsize=3)
+    ax.set_yticks(y, [o["policy"] for o in rows])
+    ax.axvline(0, color="k", lw=0.8)
+    ax.axvline(1, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("normalised score, IQM with 95 % CI (0 = none, 1 = QPMR+FFHC)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_spectra(traces: dict[str, tuple[np.ndarray, np.ndarray]], entry: str,
+                 path: Path) -> None:
+    """Te spectra of every policy beside no compensation (cf. the paper's Fig. 20)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .. import metrics
+
+    if "none" not in traces:
+        return
+    others = [k for k in traces if k != "none"]
+    if not others:
+        return
+    fig, axes = plt.subplots(len(others), 1, figsize=(8, 1.9 * len(others) + 0.6),
+                             sharex=True, squeeze=False)
+    f0, a0 = metrics.spectrum(*traces["none"])
+    keep = (f0 > 1) & (f0 <= 1000)
+    for ax, name in zip(axes[:, 0], others, strict=True):
+        f, a = metrics.spectrum(*traces[name])
+        k = (f > 1) & (f <= 1000)
+        ax.semilogy(f0[keep], a0[keep], lw=0.7, color="0.5", label="none")
+        ax.semilogy(f[k], a[k], lw=0.7, color="tab:red", label=name)
+        ax.set_ylim(1e-4, 2)
+        ax.set_ylabel("Te [N·m]")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("f [Hz]")
+    fig.suptitle(f"Te spectra, {entry}, first seed (cf. paper Fig. 20)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,103 @@
+"""Leaderboard: evaluator, tiny suite, reproducibility, user policies, bad inputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ieds_gym.benchmark.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
+from ieds_gym.benchmark.report import run_leaderboard
+from ieds_gym.benchmark.suite import EVAL_SEEDS, NUISANCE, TRAINING_SEED_RANGE, SuiteEntry, \
+    default_suite, get_entries
+from ieds_gym.cli import main, user_policy
+from ieds_gym.scenarios import condition1
+
+
+class PFeedback:
+    """A simple stateless feedback policy (for tests): -g (i_meas - i_ref) on d and q."""
+
+    env_kwargs: dict = {}
+
+    def __init__(self, gain: float = 2.0):
+        self.gain = gain
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(observation)
+        a = -self.gain * (obs[:, 0:2] - obs[:, 2:4])
+        return np.clip(a, -1, 1).astype(np.float32), state
+
+
+class WrongShape:
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.zeros((len(observation), 3), np.float32), state
+
+
+TINY = SuiteEntry("tiny", condition1(), NUISANCE, episode_duration=0.2, metric_start=0.05)
+
+
+def test_suite_is_versioned_and_seeds_disjoint_from_training():
+    names = [e.name for e in default_suite()]
+    assert names[:3] == ["condition1", "condition2", "sensor_offset"]
+    assert "perturbed" in names and sum(n.startswith("op_") for n in names) == 9
+    assert min(EVAL_SEEDS) > TRAINING_SEED_RANGE[1]
+    with pytest.raises(ValueError, match="not in suite v1; allowed"):
+        get_entries(["nope"])
+
+
+def test_evaluate_metrics_are_physical_and_paired():
+    rows = evaluate(PolicySpec("none", ZeroPolicy), TINY, [1, 2])
+    assert [r["seed"] for r in rows] == [1, 2]
+    r = rows[0]
+    assert r["Te_mean"] == pytest.approx(10.0, rel=0.01)
+    assert 2.0 < r["Te_pp"] < 2.7
+    assert r["comp_rms"] == 0.0
+    assert r["Te_line_f_s"] == pytest.approx(0.854, rel=0.05)
+
+
+def test_tiny_leaderboard_is_reproducible_and_ranks(tmp_path):
+    pols = [PolicySpec("none", ZeroPolicy, kind="reference"),
+            PolicySpec("qpmr_ffhc", PFeedback, kind="classical"),  # stands in as reference
+            PolicySpec("weak", lambda: PFeedback(0.5), kind="user")]
+    a = run_leaderboard(pols, [TINY], [3, 4], tmp_path / "a", progress=False)
+    b = run_leaderboard(pols, [TINY], [3, 4], tmp_path / "b", progress=False)
+    assert a["records"] == b["records"]
+    assert (tmp_path / "a" / "leaderboard.md").read_text() == \
+        (tmp_path / "b" / "leaderboard.md").read_text()
+    js = json.loads((tmp_path / "a" / "leaderboard.json").read_text())
+    rec = {(r["policy"], r["metric"]): r for r in js["records"]}
+    assert rec[("none", "Te_pp_reduction_pct")]["mean"] == 0.0
+    assert rec[("qpmr_ffhc", "score")]["mean"] == pytest.approx(1.0)
+    red = rec[("qpmr_ffhc", "Te_pp_reduction_pct")]
+    assert red["mean"] > 10.0 and red["ci95_low"] <= red["mean"] <= red["ci95_high"]
+    assert red["env_id"] == "ieds_gym/TorqueRipple-v0" and red["seeds"] == [3, 4]
+    assert "package_version" in red and red["suite_version"] == "v1"
+    assert (tmp_path / "a" / "ranking.png").exists()
+
+
+def test_user_policy_entry_point_and_bad_inputs(tmp_path):
+    spec = user_policy("tests.test_leaderboard:PFeedback")
+    assert spec.kind == "user" and spec.name == "PFeedback"
+    rows = evaluate(spec, TINY, [5])
+    assert rows[0]["comp_rms"] > 0
+    with pytest.raises(PolicyError, match=r"action of shape \(1, 3\); the env expects \(1, 2\)"):
+        evaluate(PolicySpec("bad", WrongShape), TINY, [5])
+    with pytest.raises(PolicyError, match="cannot import"):
+        user_policy("tests.test_leaderboard:Missing")
+    with pytest.raises(PolicyError, match="neither an existing model path"):
+        user_policy(str(tmp_path / "no_such_model"))
+    with pytest.raises(ValueError, match="must include 'none'"):
+        run_leaderboard([PolicySpec("x", ZeroPolicy)], [TINY], [1], progress=False)
+
+
+def test_evaluate_command(tmp_path, capsys):
+    rc = main(["evaluate", "--policy", "tests.test_leaderboard:PFeedback", "--scenario",
+               "condition1", "--seeds", "10000", "--out", str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "Te_pp_reduction_pct" in out
+    js = json.loads((tmp_path / "evaluate_PFeedback_condition1.json").read_text())
+    assert js["per_seed"][0]["Te_pp_reduction_pct"] > 0
+    rc = main(["evaluate", "--policy", "nonexistent_thing", "--out", str(tmp_path)])
+    assert rc == 2
