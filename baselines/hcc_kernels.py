@@ -3,12 +3,15 @@
 Contents:
 
 * QPMR resonant term with delay-compensating phase lead (eq. 24, MODEL_NOTES Sec. 5), discretised
-  by Tustin with pre-warping at the resonance. It is a biquad in direct form II transposed,
-  recomputed every sample because the resonance follows the measured electrical speed.
+  by Tustin with pre-warping at the resonance, in two forms: :func:`resonant_coeffs` (the lead
+  from a ``-w0 sin(phi)`` numerator term, MODEL_NOTES' form) and
+  :func:`resonant_coeffs_zero_dc` (the lead from an ``s^2`` term, zero DC gain). Each is a
+  biquad in direct form II transposed, recomputed every sample because the resonance follows
+  the measured electrical speed.
 * Improved-averaging harmonic current observer (eq. 25-27): a moving average over one electrical
   period ``T = 60 / (P_n n)``, computed with a circular buffer and a running sum.
-* Discrete PI with output clamp and anti-windup, and the fuzzy-PI blend
-  ``eta = exp(-K |E|)`` (eq. 30-31). The fuzzy controller itself is in :mod:`baselines.fuzzy`.
+* Discrete PI with output clamp and anti-windup (also with a leaky integrator), and the fuzzy-PI
+  blend ``eta = exp(-K |E|)`` (eq. 30-31). The fuzzy controller itself is in :mod:`baselines.fuzzy`.
 
 The kernels are hand-written numba ``@njit(cache=True)`` functions over float64 scalars and
 arrays (no scipy.signal or similar) because they run every control sample inside the
@@ -36,8 +39,10 @@ __all__ = [
     "observer_step",
     "observer_window",
     "pi_step",
+    "pi_step_leaky",
     "resonance_in_range",
     "resonant_coeffs",
+    "resonant_coeffs_zero_dc",
 ]
 
 #: Control sample time [s] (10 kHz FOC).
@@ -121,6 +126,59 @@ def resonant_coeffs(
     out[0] = (n1 * c + n0) / a0
     out[1] = 2.0 * n0 / a0
     out[2] = (n0 - n1 * c) / a0
+    out[3] = 2.0 * (d0 - c2) / a0
+    out[4] = (c2 - d1 * c + d0) / a0
+
+
+@njit(cache=True)
+def resonant_coeffs_zero_dc(
+    h_we: float, w_c: float, k_r: float, phi: float, ts: float, out: np.ndarray
+) -> None:
+    """Biquad coefficients of a resonant term with phase lead and *zero* DC gain.
+
+    The lead of :func:`resonant_coeffs` comes from the numerator term ``-w0 sin(phi)``, which
+    leaks a gain of ``-2 K_R w_c sin(phi) / w0`` to low frequencies. In a current loop that is a
+    negative proportional gain at DC and at the fundamental (for the paper drive with
+    ``K_R = 4 V/A`` at the 6th and 12th about -0.05 V/A, a third of the current PI's own
+    ``K_p``). It weakens the loop against 1st-order disturbances, and the f_s current grows.
+    Here the lead comes from an ``s^2`` term instead::
+
+        G_h(s) = 2 K_R w_c (s cos(phi) + (s^2 / w0) sin(phi)) / (s^2 + 2 w_c s + w0^2)
+
+    so that ``G_h(j w0) = K_R exp(j phi)`` as before, ``G_h(0) = 0``, and the leak goes to high
+    frequencies instead: ``G_h(inf) = 2 K_R w_c sin(phi) / w0`` (+0.03 V/A at the 6th,
+    +0.016 V/A at the 12th of Condition 1; it grows as ``1/w0`` at low speed, so fade the term
+    out near standstill). Tustin with pre-warping at ``w0``, as :func:`resonant_coeffs`,
+    including its clamp near Nyquist. For ``w0 Ts / 2 < 1e-9`` the term is set to zero
+    (``b = a1 = a2 = 0``: the lead's ``1/w0`` factor has no limit there).
+
+    Args:
+        h_we: Resonant frequency ``h * w_e`` [rad/s].
+        w_c: Bandwidth ``w_c`` [rad/s], > 0.
+        k_r: Resonant gain ``K_R`` [V/A].
+        phi: Phase lead at the resonance [rad].
+        ts: Sample time [s].
+        out: Float64 array of length >= 5, receives ``(b0, b1, b2, a1, a2)``.
+    """
+    w0 = abs(h_we)
+    theta = 0.5 * w0 * ts
+    if theta > RESONANCE_THETA_MAX:
+        theta = RESONANCE_THETA_MAX
+        w0 = 2.0 * theta / ts
+    if theta < _THETA_MIN:
+        for k in range(5):
+            out[k] = 0.0
+        return
+    c = w0 / math.tan(theta)
+    n2 = 2.0 * k_r * w_c * math.sin(phi) / w0  # numerator n2 s^2 + n1 s
+    n1 = 2.0 * k_r * w_c * math.cos(phi)
+    d1 = 2.0 * w_c
+    d0 = w0 * w0
+    c2 = c * c
+    a0 = c2 + d1 * c + d0
+    out[0] = (n2 * c2 + n1 * c) / a0
+    out[1] = -2.0 * n2 * c2 / a0
+    out[2] = (n2 * c2 - n1 * c) / a0
     out[3] = 2.0 * (d0 - c2) / a0
     out[4] = (c2 - d1 * c + d0) / a0
 
@@ -335,6 +393,47 @@ def pi_step(
     elif u < u_min:
         u = u_min
     integ += ki * ts * e
+    if integ > u_max:
+        integ = u_max
+    elif integ < u_min:
+        integ = u_min
+    state[0] = integ
+    return u
+
+
+@njit(cache=True)
+def pi_step_leaky(
+    e: float, kp: float, ki: float, leak: float, ts: float, u_min: float, u_max: float,
+    state: np.ndarray,
+) -> float:
+    """:func:`pi_step` with a leaky integrator: ``I_{k+1} = (1 - leak Ts) I_k + ki Ts e_k``.
+
+    For a PI on a signal without DC (the FFHC's harmonic current), the integrator's DC is an
+    unobservable mode: nothing pulls it back, so start-up transients leave it anywhere up to
+    the clamp, eating the compensation's voltage range. The leak (a pole at ``-leak`` rad/s
+    instead of 0) lets that DC decay with time constant ``1/leak``; ``leak = 0`` is
+    :func:`pi_step` exactly.
+
+    Args:
+        e: Error [A].
+        kp: Proportional gain [V/A].
+        ki: Integral gain [V/(A s)].
+        leak: Leak rate [1/s], ``0 <= leak < 1/ts``.
+        ts: Sample time [s].
+        u_min: Lower output limit [V].
+        u_max: Upper output limit [V].
+        state: Float64 array of length >= 1; ``state[0]`` is the integrator I [V].
+
+    Returns:
+        Output voltage [V].
+    """
+    integ = state[0]
+    u = kp * e + integ
+    if u > u_max:
+        u = u_max
+    elif u < u_min:
+        u = u_min
+    integ = (1.0 - leak * ts) * integ + ki * ts * e
     if integ > u_max:
         integ = u_max
     elif integ < u_min:
