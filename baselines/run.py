@@ -137,7 +137,7 @@ def _bar(progress: bool, n_total: int, scenario: Scenario, name: str):
     return tqdm(total=n_total, unit="period", desc=f"{name} on {scenario.name}", leave=False)
 
 
-@njit(cache=False)  # not cached: numba's cache does not see changes in the kernels it calls
+@njit(cache=True)  # safe: ieds_gym keys the numba cache directory by every kernel source
 def _closed_loop(x, c, p, ext, rec, work, state, cfg, tables, rules, oidx, oscale, n):
     """n periods of drive + controller, with the env's float32 observation and action."""
     coef = np.empty(5)

@@ -63,7 +63,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(f"metrics over {s['window_s'][0]:.3f}-{s['window_s'][1]:.3f} s "
           f"({s['n_electrical_periods']} electrical periods)")
     rows = paper_comparison(result)
-    if before is not None:
+    if before is not None:  # the plain paper figure belongs to the uncompensated run
+        rows = [r for r in rows if not r[0].startswith("Te peak-to-peak")]
         b = before.summary
         rows.insert(0, ("Te p-p without -> with HCC [N·m]", "2.37 -> 1.30 (45.1 %)",
                         f"{b['Te_pp']:.3f} -> {s['Te_pp']:.3f} "

@@ -23,9 +23,11 @@ def _plt() -> Any:
 
 
 def _window(result: SimulationResult) -> slice:
+    """The summary's metric window (whole electrical periods), else from the settle time."""
     sc = result.scenario
     f_e = result.scenario.params().motor.pole_pairs * sc.speed_rpm / 60.0
-    return metrics.whole_period_window(result.signals["t"], f_e, t_start=sc.settle)
+    t0 = result.summary.get("window_s", [sc.settle])[0]
+    return metrics.whole_period_window(result.signals["t"], f_e, t_start=t0)
 
 
 def _time_and_spectrum(ax_t, ax_f, t, ys, labels, unit, fmax=1000.0, t_span=0.1,
