@@ -9,10 +9,16 @@ import pytest
 
 from ieds_gym.benchmark.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
 from ieds_gym.benchmark.report import run_leaderboard
-from ieds_gym.benchmark.suite import EVAL_SEEDS, NUISANCE, TRAINING_SEED_RANGE, SuiteEntry, \
-    default_suite, get_entries
+from ieds_gym.benchmark.suite import (
+    EVAL_SEEDS,
+    NUISANCE,
+    TRAINING_SEED_RANGE,
+    SuiteEntry,
+    default_suite,
+    get_entries,
+)
 from ieds_gym.cli import main, user_policy
-from ieds_gym.scenarios import condition1
+from ieds_gym.scenarios import condition1, condition2
 
 
 class PFeedback:
@@ -35,6 +41,8 @@ class WrongShape:
 
 
 TINY = SuiteEntry("tiny", condition1(), NUISANCE, episode_duration=0.2, metric_start=0.05)
+TINY_SHOCK = SuiteEntry("tiny_shock", condition2(), NUISANCE, episode_duration=0.45,
+                        metric_start=0.25, metric_end=0.45, highpass=True)
 
 
 def test_suite_is_versioned_and_seeds_disjoint_from_training():
@@ -101,3 +109,11 @@ def test_evaluate_command(tmp_path, capsys):
     assert js["per_seed"][0]["Te_pp_reduction_pct"] > 0
     rc = main(["evaluate", "--policy", "nonexistent_thing", "--out", str(tmp_path)])
     assert rc == 2
+
+
+def test_transient_entry_measures_the_harmonic_part():
+    """Condition 2's load step would dominate raw p-p; the high-passed p-p stays near the
+    steady ripple and the mean is the raw mean."""
+    r = evaluate(PolicySpec("none", ZeroPolicy), TINY_SHOCK, [1])[0]
+    assert 1.5 < r["Te_pp"] < 8.0  # the raw p-p through the shock exceeds 14 N·m
+    assert r["Te_mean"] > 11.0  # the shock raises the mean torque inside the window (10 N·m)

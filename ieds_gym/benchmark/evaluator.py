@@ -143,9 +143,14 @@ def lane_metrics(rec: np.ndarray, entry: SuiteEntry, pole_pairs: int = 4,
     t0 = t[0] + entry.metric_start
     t_end = None if entry.metric_end is None else t[0] + entry.metric_end
     sl = metrics.whole_period_window(t, f_e, t_start=t0, t_end=t_end)
+    if entry.highpass:
+        te_mean_raw = float(np.mean(rec[sl, L.R_TE]))
+        rec = highpass(rec, f_e / 2.0, 1.0 / (t[1] - t[0]))
     tw = t[sl]
     te = rec[sl, L.R_TE]
     mean, pp, ac = metrics.mean_pp_acrms(te)
+    if entry.highpass:
+        mean = te_mean_raw
     lines = metrics.line_amplitudes(tw, te, {"f_s": f_e, "6f_s": 6 * f_e, "12f_s": 12 * f_e})
     fb = rec[sl, L.R_FB0:L.R_FB0 + 9].reshape(-1, 3, 3)
     out = {"Te_pp": pp, "Te_ac_rms": ac, "Te_mean": mean,
@@ -160,6 +165,20 @@ def lane_metrics(rec: np.ndarray, entry: SuiteEntry, pole_pairs: int = 4,
     out["F_mesh1_ac_rms"] = float(np.std(rec[sl, L.R_FM1]))
     out["F_mesh2_ac_rms"] = float(np.std(rec[sl, L.R_FM2]))
     return {k: float(v) for k, v in out.items()}
+
+
+HIGHPASS_COLUMNS = (L.R_TE, L.R_FM1, L.R_FM2, *range(L.R_FB0, L.R_FB0 + 9))
+
+
+def highpass(rec: np.ndarray, f_cut: float, fs: float) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth high-pass (scipy) of the torque and force columns."""
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(2, f_cut, btype="highpass", fs=fs, output="sos")
+    out = rec.copy()
+    cols = list(HIGHPASS_COLUMNS)
+    out[:, cols] = sosfiltfilt(sos, rec[:, cols], axis=0)
+    return out
 
 
 def evaluate(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],

@@ -46,19 +46,22 @@ class SuiteEntry:
         scenario: the drive, operating point and load profile.
         randomization: what a seed draws (uniform ranges of dotted parameters).
         episode_duration: agent-visible time, s (after the env's 0.2 s equilibrium pre-roll).
-        metric_start: metrics start this long into the episode, s (controllers converge
-            before; whole electrical periods from there to ``metric_end``).
+        metric_start: metrics start this long into the episode, s (the classical controllers
+            converge within 0.3 s; whole electrical periods from there to ``metric_end``).
         metric_end: end of the metric window into the episode, s (None: the episode's end).
         group: "paper", "heldout" or "perturbed" (for aggregated scores).
+        highpass: measure the harmonic part only (zero-phase high-pass at f_s / 2), for
+            transients whose load change would otherwise dominate peak-to-peak values.
     """
 
     name: str
     scenario: Scenario
     randomization: Randomization
-    episode_duration: float = 0.6
-    metric_start: float = 0.15
+    episode_duration: float = 0.8
+    metric_start: float = 0.3
     metric_end: float | None = None
     group: str = "paper"
+    highpass: bool = False
 
 
 def default_suite(quick: bool = False) -> list[SuiteEntry]:
@@ -67,9 +70,9 @@ def default_suite(quick: bool = False) -> list[SuiteEntry]:
     entries = [
         SuiteEntry("condition1", condition1(), NUISANCE),
         # the shock acts at 0.5-0.6 s of simulation time = 0.3-0.4 s into the episode; the
-        # window covers it and the release
+        # window (0.5-0.8 s of simulation time) covers it and the release
         SuiteEntry("condition2", condition2(), NUISANCE, episode_duration=0.6,
-                   metric_start=0.25, metric_end=0.55),
+                   metric_start=0.3, metric_end=0.6, highpass=True),
         SuiteEntry("sensor_offset", sensor_offset(), NUISANCE),
     ]
     points = [(s, t) for s in HELDOUT_SPEEDS_RPM for t in HELDOUT_TORQUES_NM]
