@@ -12,6 +12,7 @@ from ieds_gym.benchmark.report import run_leaderboard
 from ieds_gym.benchmark.suite import (
     EVAL_SEEDS,
     NUISANCE,
+    TRAINING_EVAL_SEED_RANGE,
     TRAINING_SEED_RANGE,
     SuiteEntry,
     default_suite,
@@ -50,6 +51,7 @@ def test_suite_is_versioned_and_seeds_disjoint_from_training():
     assert names[:3] == ["condition1", "condition2", "sensor_offset"]
     assert "perturbed" in names and sum(n.startswith("op_") for n in names) == 9
     assert min(EVAL_SEEDS) > TRAINING_SEED_RANGE[1]
+    assert min(EVAL_SEEDS) > TRAINING_EVAL_SEED_RANGE[1]
     with pytest.raises(ValueError, match="not in suite v1; allowed"):
         get_entries(["nope"])
 
@@ -101,7 +103,7 @@ def test_user_policy_entry_point_and_bad_inputs(tmp_path):
 
 def test_evaluate_command(tmp_path, capsys):
     rc = main(["evaluate", "--policy", "tests.test_leaderboard:PFeedback", "--scenario",
-               "condition1", "--seeds", "10000", "--out", str(tmp_path)])
+               "condition1", "--seeds", "20000", "--out", str(tmp_path)])
     assert rc == 0
     out = capsys.readouterr().out
     assert "Te_pp_reduction_pct" in out

@@ -5,8 +5,9 @@ the entry's randomisation (mesh phases for the paper scenarios, the whole pertur
 ``perturbed``), so confidence intervals cover what a policy cannot know in advance. Any change
 to an entry, its seeds or its metric window bumps ``SUITE_VERSION``.
 
-Training seeds: the shipped agents train with seeds 0-999 (``agents/configs``); evaluation
-seeds are ``EVAL_SEEDS`` (10 000 and up), so the two never overlap.
+Training seeds: the shipped agents train with seeds 0-999 and monitor training on evaluation
+envs seeded 10 000-10 999 (``agents/configs``); leaderboard seeds are ``EVAL_SEEDS``
+(20 000 and up), so none of them overlap.
 """
 
 from __future__ import annotations
@@ -24,10 +25,11 @@ from ..scenarios import (
 )
 
 SUITE_VERSION = "v1"
-#: Published evaluation seeds (disjoint from the training seeds 0-999).
-EVAL_SEEDS: tuple[int, ...] = tuple(range(10_000, 10_010))
+#: Published evaluation seeds (disjoint from training seeds and training-time evaluation seeds).
+EVAL_SEEDS: tuple[int, ...] = tuple(range(20_000, 20_010))
 QUICK_SEEDS: tuple[int, ...] = EVAL_SEEDS[:3]
 TRAINING_SEED_RANGE = (0, 999)
+TRAINING_EVAL_SEED_RANGE = (10_000, 10_999)
 
 #: Nuisance randomisation of the paper scenarios: the mesh phases (not given by the paper).
 NUISANCE = Randomization(ranges={"stage1.phase": (-math.pi, math.pi),
