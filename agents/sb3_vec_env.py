@@ -82,7 +82,7 @@ class IEDSSB3VecEnv(VecEnv):
                              "step_wait)")
         self.venv = venv
         self.full_info = bool(full_info)
-        self._actions = np.zeros((venv.num_envs, 2))
+        self._actions = np.zeros((venv.num_envs, *venv.single_action_space.shape))
         super().__init__(venv.num_envs, venv.single_observation_space,
                          venv.single_action_space)
         self.metadata = {**venv.metadata, **self.metadata}

@@ -94,13 +94,38 @@ def builtin_policies(include_agents: bool = True) -> list:
         specs.append(PolicySpec(name, partial(make_policy, name), kind="classical",
                                 source=f"baselines.policies.make_policy({name!r})"))
     if include_agents:
-        try:
-            from agents.policy_io import shipped_policy_specs  # lazy: agents on top
-        except ImportError:
-            shipped_policy_specs = None
-        if shipped_policy_specs is not None:
-            specs.extend(shipped_policy_specs())
+        specs.extend(shipped_agents(make_policy))
     return specs
+
+
+def shipped_agents(make_base) -> list:
+    """PolicySpecs of the agents shipped under agents/models (safe format, no pickle).
+
+    A residual agent is evaluated together with the base policy named in its config, built
+    here (agents/ and baselines/ never import each other)."""
+    from pathlib import Path
+
+    import agents
+    from agents.policy_io import load_policy
+    from agents.wrappers import ResidualPolicy
+
+    from .benchmark.evaluator import PolicySpec
+
+    out = []
+    root = Path(agents.__file__).resolve().parent / "models"
+    for d in sorted(root.glob("*/policy.json")):
+        pol = load_policy(d.parent)
+        res = pol.config.get("residual")
+
+        def make(d=d.parent, res=res):
+            agent = load_policy(d)
+            if res:
+                return ResidualPolicy(agent, make_base(res["base"]), res["gain"])
+            return agent
+
+        out.append(PolicySpec(d.parent.name, make, pol.interface_kwargs, kind="agent",
+                              source=f"agents/models/{d.parent.name}"))
+    return out
 
 
 def user_policy(ref: str):
@@ -116,8 +141,13 @@ def user_policy(ref: str):
         from agents.policy_io import load_policy  # lazy
 
         pol = load_policy(path)
-        return PolicySpec(path.name, lambda: pol, dict(getattr(pol, "env_kwargs", {}) or {}),
-                          kind="user", source=str(path))
+        kw = getattr(pol, "interface_kwargs", None)
+        if getattr(pol, "config", {}).get("residual"):
+            raise PolicyError(f"--policy {ref!r} is a residual agent: evaluate it through the "
+                              "built-in registry (agents/models) or wrap it with "
+                              "agents.wrappers.ResidualPolicy in a module:object")
+        return PolicySpec(path.name, lambda: pol, dict(kw or {}), kind="user",
+                          source=str(path))
     if ":" not in ref:
         raise PolicyError(f"--policy {ref!r}: neither an existing model path nor "
                           "'module:object'")
@@ -209,6 +239,27 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace | list[str]) -> int:
+    from agents.config import ConfigError, load_config  # lazy: agents on top
+    from agents.train import add_train_arguments, run_train
+
+    ap = argparse.ArgumentParser(prog="ieds-gym train",
+                                 description="Train PPO on the batched ieds-gym env.")
+    add_train_arguments(ap)
+    targs = ap.parse_args(args if isinstance(args, list) else [])
+    base = None
+    try:
+        cfg = load_config(targs.config, env_id=targs.env)
+    except ConfigError as e:
+        print(f"ieds-gym train: error: {e}", file=sys.stderr)
+        return 2
+    if cfg.residual.get("enabled"):
+        from baselines.policies import make_policy  # lazy: the residual agent's base
+
+        base = make_policy(cfg.residual["base"])
+    return run_train(targs, base_policy=base)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -242,6 +293,12 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--quiet", action="store_true")
     lb.set_defaults(func=cmd_leaderboard)
 
+    # the train options live in agents.train; parsed there so that other commands do not pay
+    # for importing stable-baselines3 and torch
+    tr = sub.add_parser("train", add_help=False,
+                        help="train a PPO agent (stable-baselines3); --help lists its options")
+    tr.set_defaults(func=cmd_train)
+
     ev = sub.add_parser("evaluate", help="one policy's metrics on one suite entry")
     ev.add_argument("--policy", required=True,
                     help="built-in name, module:object, or a saved model path")
@@ -253,6 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["train"]:  # its own parser (see build_parser)
+        return cmd_train(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

@@ -8,7 +8,10 @@ controller, an evaluator and the environments all read one definition:
   :func:`decode_observation` to turn an observation back into amperes, rad/s and N·m;
 * the reward terms, each a pure ``@njit`` function of physical signals (``*_term``), their
   normalising scales and default weights;
-* the action scaling (:func:`clip_action`, :func:`action_to_voltage`).
+* the action scaling (:func:`clip_action`, :func:`action_to_voltage`) and the two action
+  modes: ``"dq"`` (the d-q compensation voltage itself) and ``"harmonic"`` (d-q voltage
+  Fourier coefficients of the electrical orders :data:`HARMONIC_ORDERS`, synthesised every
+  control period by :func:`synthesise_harmonic`; :func:`harmonic_to_voltage` in numpy).
 
 The numba functions are called inside the environment's per-step kernel
 (:mod:`ieds_gym.envs._kernels`) and can be called from Python with floats just as well.
@@ -27,11 +30,16 @@ from .physics import layout as L
 
 __all__ = [
     "ACTION_EFFORT_WEIGHT",
+    "ACTION_MODES",
     "BEARING_DIRECTIONS",
     "BEARING_FORCE_SCALE",
     "CURRENT_SCALE",
     "DEFAULT_REWARD_WEIGHTS",
     "FAILURE_WEIGHT",
+    "HARMONIC_ACTION_NAMES",
+    "HARMONIC_ORDERS",
+    "N_ACTION",
+    "N_HARMONIC_ACTION",
     "N_OBS",
     "OBS_BOUND",
     "OBS_HIGH",
@@ -51,9 +59,12 @@ __all__ = [
     "bearing_force_term",
     "build_observation",
     "clip_action",
+    "coefficient_effort_term",
     "decode_observation",
     "failure_term",
+    "harmonic_to_voltage",
     "moving_mean_window",
+    "synthesise_harmonic",
     "torque_ripple_term",
 ]
 
@@ -187,6 +198,21 @@ def decode_observation(obs: npt.ArrayLike, max_voltage: float | None = None) -> 
 
 
 # ----------------------------------------------------------------------------- action ---
+#: Action modes (the env's ``action_mode``): "dq", the d-q compensation voltage itself, held
+#: for ``action_period`` control periods; "harmonic", d-q voltage Fourier coefficients of the
+#: orders HARMONIC_ORDERS, synthesised from the sampled electrical angle every control period.
+ACTION_MODES: tuple[str, ...] = ("dq", "harmonic")
+#: Electrical orders of the harmonic mode: the 1st (phase asymmetry, DC errors) and the 6th and
+#: 12th (dead time), the orders of the paper's harmonic current controller (Cui 2025, Sec. 2.3).
+HARMONIC_ORDERS: tuple[int, ...] = (1, 6, 12)
+#: Harmonic-mode action elements: axis-major (d, then q), then order, then (cos, sin).
+HARMONIC_ACTION_NAMES: tuple[str, ...] = tuple(
+    f"{axis}_{trig}{h}" for axis in "dq" for h in HARMONIC_ORDERS for trig in ("cos", "sin"))
+N_HARMONIC_ACTION: int = len(HARMONIC_ACTION_NAMES)  # 12
+#: Action length per mode.
+N_ACTION: dict[str, int] = {"dq": 2, "harmonic": N_HARMONIC_ACTION}
+
+
 @njit(cache=True)
 def clip_action(a: float) -> float:
     """One action element clipped to [-1, 1] (out-of-range actions are clipped, not refused)."""
@@ -194,12 +220,72 @@ def clip_action(a: float) -> float:
 
 
 def action_to_voltage(action: npt.ArrayLike, max_voltage: float) -> np.ndarray:
-    """Compensation voltage (2,) in V (d, q) for an action: clip to [-1, 1], times max_voltage.
+    """Compensation voltage (2,) in V (d, q) for a "dq"-mode action: clip to [-1, 1], times
+    max_voltage.
 
     The voltage is added to the d and q current-loop outputs (Cui 2025, Fig. 19) and held for
     ``action_period`` control periods.
     """
     return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0) * float(max_voltage)
+
+
+@njit(cache=True)
+def synthesise_harmonic(coef, theta_e: float) -> tuple[float, float]:
+    """The harmonic-mode voltage in units of max_voltage, before its clip to [-1, 1].
+
+    u_d = sum_h (a_d,cos,h cos(h theta_e) + a_d,sin,h sin(h theta_e)), h in HARMONIC_ORDERS,
+    likewise u_q; the kernel applies ``clip(max_voltage u, -max_voltage, max_voltage)`` V.
+
+    Args:
+        coef: the clipped coefficients (N_HARMONIC_ACTION,), HARMONIC_ACTION_NAMES order.
+        theta_e: the sampled electrical angle, rad (``layout.C_TH_E``: the sample the drive's
+            current PI uses for the same period).
+
+    Returns:
+        (u_d, u_q), dimensionless.
+    """
+    ud = 0.0
+    uq = 0.0
+    j = 0
+    for h in HARMONIC_ORDERS:
+        ch = math.cos(h * theta_e)
+        sh = math.sin(h * theta_e)
+        ud += coef[j] * ch + coef[j + 1] * sh
+        uq += coef[N_HARMONIC_ACTION // 2 + j] * ch + coef[N_HARMONIC_ACTION // 2 + j + 1] * sh
+        j += 2
+    return ud, uq
+
+
+def harmonic_to_voltage(action: npt.ArrayLike, theta_e: npt.ArrayLike,
+                        max_voltage: float) -> np.ndarray:
+    """Compensation voltage in V of a "harmonic"-mode action at electrical angles ``theta_e``.
+
+    The numpy twin of the kernel's synthesis (:func:`synthesise_harmonic`, then the clip to
+    +-max_voltage per axis), for analysis and tests.
+
+    Args:
+        action: (12,) coefficients (clipped to [-1, 1] here), HARMONIC_ACTION_NAMES order.
+        theta_e: electrical angles, rad, any shape S.
+        max_voltage: the env's ``max_voltage``, V.
+
+    Returns:
+        (*S, 2) float64, (comp_d, comp_q) in V.
+
+    Raises:
+        ValueError: action not of shape (12,).
+    """
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    if a.shape != (N_HARMONIC_ACTION,):
+        raise ValueError(f"a harmonic action has shape ({N_HARMONIC_ACTION},) "
+                         f"({', '.join(HARMONIC_ACTION_NAMES)}); got {a.shape}")
+    th = np.asarray(theta_e, dtype=np.float64)
+    u = np.zeros((*th.shape, 2))
+    for i, h in enumerate(HARMONIC_ORDERS):
+        ch, sh = np.cos(h * th), np.sin(h * th)
+        u[..., 0] += a[2 * i] * ch + a[2 * i + 1] * sh
+        u[..., 1] += a[6 + 2 * i] * ch + a[6 + 2 * i + 1] * sh
+    vmax = float(max_voltage)
+    return np.clip(u * vmax, -vmax, vmax)
 
 
 # ---------------------------------------------------------------------------- rewards ---
@@ -270,8 +356,17 @@ def bearing_force_term(dev, weights) -> float:
 
 @njit(cache=True)
 def action_effort_term(a_d: float, a_q: float) -> float:
-    """|a|^2 of the clipped action (dimensionless, in [0, 2])."""
+    """|a|^2 of the clipped "dq"-mode action (dimensionless, in [0, 2])."""
     return a_d * a_d + a_q * a_q
+
+
+@njit(cache=True)
+def coefficient_effort_term(coef) -> float:
+    """|a|^2 of the clipped "harmonic"-mode coefficients (12,) (dimensionless, in [0, 12])."""
+    s = 0.0
+    for v in coef:
+        s += v * v
+    return s
 
 
 @njit(cache=True)

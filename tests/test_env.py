@@ -373,6 +373,110 @@ def test_non_finite_state_is_terminated_with_last_finite_observation():
     assert all(math.isfinite(v) for v in info["reward_terms"].values())
 
 
+# ------------------------------------------------------------------ harmonic mode ---
+def _hand_synthesis(coef: np.ndarray, th: float, vmax: float) -> tuple[float, float]:
+    """The documented synthesis written out term by term (Action Space)."""
+    c = np.clip(coef.astype(np.float64), -1.0, 1.0)
+    ud = (c[0] * math.cos(th) + c[1] * math.sin(th) + c[2] * math.cos(6 * th)
+          + c[3] * math.sin(6 * th) + c[4] * math.cos(12 * th) + c[5] * math.sin(12 * th))
+    uq = (c[6] * math.cos(th) + c[7] * math.sin(th) + c[8] * math.cos(6 * th)
+          + c[9] * math.sin(6 * th) + c[10] * math.cos(12 * th) + c[11] * math.sin(12 * th))
+    return (min(max(vmax * ud, -vmax), vmax), min(max(vmax * uq, -vmax), vmax))
+
+
+def test_harmonic_constant_coefficients_reproduce_hand_computed_voltage():
+    vmax, ap = 4.0, 30
+    env = gym.make(IDS[0], action_mode="harmonic", action_period=ap, max_voltage=vmax,
+                   record_periods=True, episode_duration=0.03)
+    assert env.action_space.shape == (T.N_HARMONIC_ACTION,)
+    assert env.observation_space.shape == (T.N_OBS,)
+    obs, _ = env.reset(seed=0)
+    coef = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.02, 0.15, 0.4, -0.25, 0.1, 0.05, -0.3],
+                    np.float32)
+    th_obs = math.atan2(float(obs[T.O_SIN1]), float(obs[T.O_COS1]))
+    for step in range(3):
+        obs, r, term, trunc, info = env.step(coef)
+        rec = info["records"]
+        assert rec.shape == (ap, L.N_REC)
+        if step == 0:  # the first period uses the angle the agent observed
+            assert math.remainder(rec[0, L.R_TH_E] - th_obs, 2 * math.pi) == \
+                pytest.approx(0.0, abs=1e-6)
+        # the angle advances by omega_e T_s per period: the voltage is synthesised per period
+        assert np.ptp(rec[:, L.R_COMP_D]) > 0.1
+        for j in range(ap):
+            vd, vq = _hand_synthesis(coef, rec[j, L.R_TH_E], vmax)
+            assert rec[j, L.R_COMP_D] == pytest.approx(vd, abs=1e-12)
+            assert rec[j, L.R_COMP_Q] == pytest.approx(vq, abs=1e-12)
+        np.testing.assert_allclose(
+            T.harmonic_to_voltage(coef, rec[:, L.R_TH_E], vmax),
+            rec[:, [L.R_COMP_D, L.R_COMP_Q]], atol=1e-12)
+        # observed previous action: the last period's voltage / max_voltage
+        assert obs[T.O_PREV_D] == np.float32(rec[-1, L.R_COMP_D] / vmax)
+        assert obs[T.O_PREV_Q] == np.float32(rec[-1, L.R_COMP_Q] / vmax)
+        effort = float(np.sum(coef.astype(np.float64) ** 2))
+        assert info["reward_terms"]["action_effort"] == pytest.approx(effort, rel=1e-12)
+        assert r == pytest.approx(-(info["reward_terms"]["torque_ripple"]
+                                    + T.ACTION_EFFORT_WEIGHT * effort), rel=1e-12)
+
+
+def test_harmonic_voltage_is_clipped_and_coefficients_too():
+    env = IEDSEnv(action_mode="harmonic", action_period=40, max_voltage=5.0,
+                  record_periods=True, episode_duration=0.004)
+    env.reset()
+    coef = np.full(12, 3.0)
+    _, _, _, _, info = env.step(coef)
+    comp = info["records"][:, [L.R_COMP_D, L.R_COMP_Q]]
+    assert np.all(np.abs(comp) <= 5.0) and np.isclose(np.abs(comp).max(), 5.0)
+    assert info["reward_terms"]["action_effort"] == 12.0  # coefficients clipped to 1
+
+
+def test_harmonic_zero_coefficients_equal_dq_zero_action():
+    kw = dict(action_period=25, episode_duration=0.01, record_periods=True,
+              scenario="condition2")
+    h, d = IEDSEnv(action_mode="harmonic", **kw), IEDSEnv(**kw)
+    oh, _ = h.reset(seed=1)
+    od, _ = d.reset(seed=1)
+    np.testing.assert_array_equal(oh, od)
+    for _ in range(4):
+        oh, rh, *_, ih = h.step(np.zeros(12, np.float32))
+        od, rd, *_, idq = d.step(ZERO)
+        np.testing.assert_array_equal(oh, od)
+        np.testing.assert_array_equal(ih["records"], idq["records"])
+        assert rh == rd
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_harmonic_mode_env_checkers(env_id):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(gym.make(env_id, action_mode="harmonic", action_period=10).unwrapped)
+        sb3_check_env(gym.make(env_id, action_mode="harmonic", action_period=10), warn=True)
+
+
+def test_docstring_harmonic_action_table_matches_tasks():
+    rows = _doc_table(IEDSEnv.__doc__, "| Num | Action     |")
+    assert [int(r[0]) for r in rows] == list(range(T.N_HARMONIC_ACTION))
+    assert tuple(r[1] for r in rows) == T.HARMONIC_ACTION_NAMES
+    dq = _doc_table(IEDSEnv.__doc__, "| Num | Action          |")
+    assert [r[1] for r in dq] == ["comp_d", "comp_q"]
+    assert T.HARMONIC_ORDERS == (1, 6, 12)
+
+
+def test_harmonic_bad_inputs():
+    with pytest.raises(ValueError, match=r"action_mode = 'fourier' is unknown.*'harmonic'"):
+        IEDSEnv(action_mode="fourier")
+    env = IEDSEnv(action_mode="harmonic")
+    env.reset()
+    with pytest.raises(ValueError, match=r"shape \(12,\) with action_mode='harmonic'"):
+        env.step(np.zeros(2))
+    bad = np.zeros(12)
+    bad[5] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        env.step(bad)
+    with pytest.raises(ValueError, match=r"shape \(12,\)"):
+        T.harmonic_to_voltage(np.zeros(2), 0.0, 1.0)
+
+
 # ----------------------------------------------------------------------- bad input ---
 @pytest.mark.parametrize("action", [
     np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.array([-np.inf, 0.0]),

@@ -70,6 +70,10 @@ def destabilising(obs: np.ndarray, vmax: float) -> np.ndarray:
     dict(scenario="random", domain_randomization=True, episode_duration=0.002),
     dict(scenario="condition2", action_period=3, episode_duration=0.0024, record_periods=True,
          reward_mode="bearing_force", bearing_directions="xyz"),
+    dict(scenario="random", domain_randomization=True, action_mode="harmonic", action_period=7,
+         episode_duration=0.0035, record_periods=True),
+    dict(scenario="condition2", action_mode="harmonic", action_period=4, max_voltage=3.0,
+         episode_duration=0.002),
 ])
 def test_lanes_equal_single_env_next_step(kw):
     n, seed = 3, 40
@@ -82,8 +86,10 @@ def test_lanes_equal_single_env_next_step(kw):
         assert_info_equal(lane_info(infos, i), info)
     rng = np.random.default_rng(0)
     n_done = 0
+    n_act = venv.single_action_space.shape[0]
+    assert n_act == T.N_ACTION[kw.get("action_mode", "dq")]
     for _ in range(60):
-        acts = rng.uniform(-1.3, 1.3, (n, 2)).astype(np.float32)
+        acts = rng.uniform(-1.3, 1.3, (n, n_act)).astype(np.float32)
         obs, rew, term, trunc, infos = venv.step(acts)
         for i in range(n):
             o, r, te, tr, info = ref.step(i, acts[i])
@@ -121,8 +127,11 @@ def test_lane_termination_and_autoreset_equal_single_env():
     assert terminated_seen
 
 
-def test_lanes_equal_single_env_same_step():
-    kw = dict(scenario="random", domain_randomization=True, episode_duration=0.002)
+@pytest.mark.parametrize("kw", [
+    dict(scenario="random", domain_randomization=True, episode_duration=0.002),
+    dict(scenario="random", action_mode="harmonic", action_period=5, episode_duration=0.002),
+])
+def test_lanes_equal_single_env_same_step(kw):
     n = 2
     venv = IEDSVectorEnv(n, autoreset_mode="SameStep", **kw)
     singles = [IEDSEnv(**kw) for _ in range(n)]
@@ -131,8 +140,9 @@ def test_lanes_equal_single_env_same_step():
     singles[1].reset(seed=9)
     rng = np.random.default_rng(1)
     finals = 0
-    for _ in range(45):
-        acts = rng.uniform(-1, 1, (n, 2))
+    n_act = venv.single_action_space.shape[0]
+    for _ in range(45 if n_act == 2 else 9):  # two episodes per lane
+        acts = rng.uniform(-1, 1, (n, n_act))
         obs, rew, term, trunc, infos = venv.step(acts)
         for i, env in enumerate(singles):
             o, r, te, tr, info = env.step(acts[i])
@@ -197,6 +207,10 @@ def test_vector_bad_input():
         IEDSVectorEnv(2, autoreset_mode="sometimes")
     with pytest.raises(ValueError, match="num_envs"):
         IEDSVectorEnv(0)
+    harmonic = IEDSVectorEnv(2, action_mode="harmonic")
+    harmonic.reset()
+    with pytest.raises(ValueError, match=r"shape \(2, 12\) with action_mode='harmonic'"):
+        harmonic.step(np.zeros((2, 2)))
 
 
 def test_vector_render():
@@ -256,6 +270,17 @@ def test_sb3_adapter_minimal_info_and_checks():
         IEDSSB3VecEnv(gym.make(IDS[0]))
     split = split_infos({"a": np.array([1.0, 2.0]), "_a": np.array([False, True])}, 2)
     assert split == [{}, {"a": 2.0}]
+
+
+def test_sb3_adapter_harmonic_mode():
+    venv = make_sb3_vec_env(IDS[0], num_envs=2, action_mode="harmonic", action_period=10,
+                            episode_duration=0.003)
+    assert venv.action_space.shape == (12,)
+    venv.reset()
+    for _ in range(3):
+        obs, rew, dones, infos = venv.step(np.full((2, 12), 0.05, np.float32))
+    assert dones.all() and obs.shape == (2, T.N_OBS)
+    assert np.all(np.abs(obs[:, T.O_PREV_D:]) <= 1.0)
 
 
 def test_sb3_ppo_on_adapter():

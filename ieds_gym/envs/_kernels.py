@@ -1,8 +1,10 @@
 """The environment's per-step kernel: one agent step of one drive, and its prange batch.
 
 ``lane_step`` holds the action for ``n_periods`` control periods, calling the physics kernel
-:func:`ieds_gym.physics.integrate.step_period` once per period, updates the moving means over one
-electrical period, evaluates the reward terms of :mod:`ieds_gym.tasks` and writes the next
+:func:`ieds_gym.physics.integrate.step_period` once per period (in the harmonic action mode it
+synthesises each period's compensation voltage from the held Fourier coefficients and the
+sampled electrical angle, :func:`ieds_gym.tasks.synthesise_harmonic`), updates the moving means
+over one electrical period, evaluates the reward terms of :mod:`ieds_gym.tasks` and writes the next
 observation. ``batch_step`` is a ``prange`` loop over the very same ``lane_step``, so every lane
 of :class:`~ieds_gym.envs.vector.IEDSVectorEnv` equals :class:`~ieds_gym.envs.drive_env.IEDSEnv`
 bit for bit (no fastmath anywhere).
@@ -12,7 +14,8 @@ All per-lane data lives in a few flat arrays so that one step is one call with f
 
 * ``s`` (N_LANE,) float64, the lane state: physics state x and controller c (layout.X_*, C_*),
   then the moving-mean sums, buffer index and fill count, window, ext-segment pointer and count,
-  previous action, status and a scratch vector (indices S_* below);
+  previous action, status, a scratch vector and the clipped harmonic coefficients (indices S_*
+  below);
 * ``k`` (N_CONST,) float64, the lane constants: lowered parameters (layout.P_*), then
   max_voltage, the four reward weights and the nine bearing-channel weights (K_*);
 * ``work`` layout WORK_SHAPE, the physics scratch;
@@ -39,11 +42,14 @@ from numba import njit, prange
 from ..physics import layout as L
 from ..physics.integrate import step_period
 from ..tasks import (
+    N_HARMONIC_ACTION,
     action_effort_term,
     bearing_force_term,
     build_observation,
     clip_action,
+    coefficient_effort_term,
     failure_term,
+    synthesise_harmonic,
     torque_ripple_term,
 )
 
@@ -56,11 +62,16 @@ S_CNT = S_IDX + 1  # samples in the buffers (<= W)
 S_W = S_CNT + 1  # window: samples in one electrical period
 S_SEG = S_W + 1  # current ext segment
 S_NSEG = S_SEG + 1  # segments in use
-S_PREV_D = S_NSEG + 1  # clipped action of the last step, -1..1
-S_PREV_Q = S_PREV_D + 1
+S_PREV_D = S_NSEG + 1  # observed previous action, -1..1 (dq: the clipped action; harmonic:
+S_PREV_Q = S_PREV_D + 1  # the last period's synthesised voltage / max_voltage)
 S_STATUS = S_PREV_Q + 1  # layout.ST_* of the last period run
 S_DEV = S_STATUS + 1  # scratch: 9 bearing-force deviations
-N_LANE = S_DEV + 9
+S_COEF = S_DEV + 9  # harmonic mode: the clipped coefficients of the last step (12)
+N_LANE = S_COEF + N_HARMONIC_ACTION
+
+# --------------------------------------------------------------------- action modes ---
+MODE_DQ = 0  # tasks.ACTION_MODES[0]: a = (a_d, a_q)
+MODE_HARMONIC = 1  # tasks.ACTION_MODES[1]: a = 12 Fourier coefficients
 
 # ------------------------------------------------------------------- lane constants (K) ---
 K_P = 0
@@ -85,14 +96,18 @@ SEG_COLS = 1 + L.N_EXT
 
 
 @njit(cache=True)
-def lane_step(s, k, work, buf, seg, rec, a_d: float, a_q: float, n_periods: int, obs,
-              out) -> int:
+def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out) -> int:
     """Advance one drive by ``n_periods`` control periods with the action held.
 
     Args:
         s, k, work, buf, seg, rec, obs, out: the lane's arrays (module docstring).
-        a_d, a_q: the action in [-1, 1] (clipped here), times max_voltage = the compensation
-            voltage added to the d and q current-loop outputs, V.
+        a: the action, float64, elements in [-1, 1] (clipped here). MODE_DQ: (a_d, a_q), times
+            max_voltage = the compensation voltage added to the d and q current-loop outputs,
+            V. MODE_HARMONIC: the 12 coefficients of ``tasks.HARMONIC_ACTION_NAMES``; each
+            period's voltage is clip(max_voltage x synthesise_harmonic(a, theta_e), +-max_voltage)
+            V per axis, theta_e the sampled electrical angle ``c[C_TH_E]`` that the drive's
+            current PI uses for the same period.
+        mode: MODE_DQ or MODE_HARMONIC.
         n_periods: control periods to run (the env's action_period; the pre-roll at reset).
             Records go to ``rec[j % cap_rec]``.
 
@@ -110,9 +125,17 @@ def lane_step(s, k, work, buf, seg, rec, a_d: float, a_q: float, n_periods: int,
             out[i] = 0.0
         out[Q_STATUS] = status
         return status
-    ad = clip_action(a_d)
-    aq = clip_action(a_q)
+    harmonic = mode == MODE_HARMONIC
     vmax = k[K_VMAX]
+    coef = s[S_COEF:S_COEF + N_HARMONIC_ACTION]
+    if harmonic:
+        for i in range(N_HARMONIC_ACTION):
+            coef[i] = clip_action(a[i])
+        ad = 0.0
+        aq = 0.0
+    else:
+        ad = clip_action(a[0])
+        aq = clip_action(a[1])
     comp_d = ad * vmax
     comp_q = aq * vmax
     w = int(s[S_W])
@@ -134,6 +157,10 @@ def lane_step(s, k, work, buf, seg, rec, a_d: float, a_q: float, n_periods: int,
         s[S_SEG] = ptr
         last = j % cap
         r = rec[last]
+        if harmonic:
+            ud, uq = synthesise_harmonic(coef, c[L.C_TH_E])
+            comp_d = min(max(ud * vmax, -vmax), vmax)
+            comp_q = min(max(uq * vmax, -vmax), vmax)
         st = step_period(x, c, p, comp_d, comp_q, seg[ptr, 1:], r, work)
         nd += 1
         # moving means over the last w samples (the present one included)
@@ -176,7 +203,12 @@ def lane_step(s, k, work, buf, seg, rec, a_d: float, a_q: float, n_periods: int,
             rec[j, i] = math.nan
     tr = acc_tr / nd if nd > 0 else 0.0
     bf = acc_bf / nd if nd > 0 else 0.0
-    ae = action_effort_term(ad, aq)
+    if harmonic:
+        ae = coefficient_effort_term(coef)
+        ad = clip_action(comp_d / vmax)  # the observed previous action: the last period's
+        aq = clip_action(comp_q / vmax)  # synthesised voltage
+    else:
+        ae = action_effort_term(ad, aq)
     fail = failure_term(st)
     out[Q_TR] = tr
     out[Q_BF] = bf
@@ -194,22 +226,24 @@ def lane_step(s, k, work, buf, seg, rec, a_d: float, a_q: float, n_periods: int,
 
 
 @njit(cache=True, parallel=True)
-def batch_step(S, K, WORK, BUF, SEG, REC, A, n_periods: int, active, OBS, OUT) -> None:
+def batch_step(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, OBS,
+               OUT) -> None:
     """``lane_step`` over the lanes with ``active[i]``, in parallel; arrays carry a lane axis.
 
     S (N, N_LANE), K (N, N_CONST), WORK (N, *WORK_SHAPE), BUF (N, N_CH, cap),
-    SEG (N, n_seg_max, SEG_COLS), REC (N, cap_rec, N_REC), A (N, 2) actions, active (N,) bool,
-    OBS (N, N_OBS) float32, OUT (N, N_OUT). Inactive lanes are left untouched.
+    SEG (N, n_seg_max, SEG_COLS), REC (N, cap_rec, N_REC), A (N, 2) (MODE_DQ) or (N, 12)
+    (MODE_HARMONIC) float64 actions, active (N,) bool, OBS (N, N_OBS) float32, OUT (N, N_OUT).
+    Inactive lanes are left untouched.
     """
     for i in prange(S.shape[0]):
         if active[i]:
-            lane_step(S[i], K[i], WORK[i], BUF[i], SEG[i], REC[i], A[i, 0], A[i, 1], n_periods,
+            lane_step(S[i], K[i], WORK[i], BUF[i], SEG[i], REC[i], A[i], mode, n_periods,
                       OBS[i], OUT[i])
 
 
 @njit(cache=True)
 def all_finite(a) -> bool:
-    """True when every element of the (N, 2) action array is finite (cheaper than numpy's
+    """True when every element of the action array is finite (cheaper than numpy's
     ufunc reductions on small arrays)."""
     for v in a.flat:
         if not math.isfinite(v):

@@ -39,6 +39,7 @@ RENDER_MODES: tuple[str, ...] = ("rgb_array",)
 #: Defaults of the registered ids (max_episode_steps = 0.5 s / (1 x 100 us) = 5000).
 DEFAULT_EPISODE_DURATION = 0.5
 DEFAULT_ACTION_PERIOD = 1
+DEFAULT_ACTION_MODE = "dq"
 DEFAULT_MAX_VOLTAGE = 10.0
 DEFAULT_DT = 10e-6
 #: Scenario used as the template of scenario="random" (paper preset, 0.2 s pre-roll).
@@ -51,7 +52,7 @@ RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 RENDER_HISTORY = 2000  # control periods of Te kept for render() (0.2 s)
 
 ENV_ARGS: tuple[str, ...] = (
-    "reward_mode", "scenario", "episode_duration", "action_period", "max_voltage",
+    "reward_mode", "scenario", "episode_duration", "action_period", "action_mode", "max_voltage",
     "reward_weights", "params", "domain_randomization", "bearing_directions", "dt",
     "render_mode", "record_periods")
 
@@ -94,6 +95,7 @@ class EnvConfig:
     scenario_name: str
     episode_duration: float
     action_period: int
+    action_mode: str  # tasks.ACTION_MODES
     max_voltage: float
     reward_weights: Mapping[str, float]
     params: IEDSParams  # the drive before domain randomisation
@@ -106,6 +108,16 @@ class EnvConfig:
     n_substeps: int  # dt per control period
     n_steps: int  # agent steps per episode
     n_preroll: int  # control periods pre-rolled at reset
+
+    @property
+    def n_action(self) -> int:
+        """Action length: 2 ("dq") or 12 ("harmonic")."""
+        return T.N_ACTION[self.action_mode]
+
+    @property
+    def kernel_mode(self) -> int:
+        """The kernel's action mode (``_kernels.MODE_DQ`` / ``MODE_HARMONIC``)."""
+        return K.MODE_HARMONIC if self.action_mode == "harmonic" else K.MODE_DQ
 
     @property
     def random_operating_point(self) -> bool:
@@ -121,6 +133,7 @@ class EnvConfig:
                     scenario: str | Scenario = "condition1",
                     episode_duration: float = DEFAULT_EPISODE_DURATION,
                     action_period: int = DEFAULT_ACTION_PERIOD,
+                    action_mode: str = DEFAULT_ACTION_MODE,
                     max_voltage: float = DEFAULT_MAX_VOLTAGE,
                     reward_weights: Mapping[str, float] | None = None,
                     params: str | IEDSParams | Mapping[str, float] | None = None,
@@ -177,6 +190,9 @@ class EnvConfig:
             raise ValueError(f"scenario.settle = {sc.settle!r} s is the pre-roll at reset: "
                              f"allowed: a whole number >= 1 of control periods T_s = {ts} s")
         # action
+        if not isinstance(action_mode, str) or action_mode not in T.ACTION_MODES:
+            raise ValueError(f"action_mode = {action_mode!r} is unknown; allowed: "
+                             f"{list(T.ACTION_MODES)}")
         u_max = prm.inverter.u_max
         if isinstance(max_voltage, bool) or not isinstance(max_voltage, (int, float)) \
                 or not (math.isfinite(max_voltage) and 0.0 < max_voltage <= u_max):
@@ -219,7 +235,8 @@ class EnvConfig:
             check_operating_point(prm, sc.speed_rpm, sc.torque_nm)
         return cls(reward_mode=reward_mode, scenario=sc, scenario_name=name,
                    episode_duration=float(episode_duration), action_period=action_period,
-                   max_voltage=float(max_voltage), reward_weights=weights, params=prm,
+                   action_mode=action_mode, max_voltage=float(max_voltage),
+                   reward_weights=weights, params=prm,
                    randomization=rnd, bearing_directions=bearing_directions, dt=float(dt),
                    render_mode=render_mode, record_periods=record_periods, control_period=ts,
                    n_substeps=sim.n_sub, n_steps=n_steps, n_preroll=int(round(n_pre)))
@@ -385,7 +402,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Action Space
 
-    `Box(-1, 1, (2,), float32)`: the compensation voltage in units of `max_voltage`.
+    Two parameterisations of the same compensation voltage (`action_mode`); both add a d-q
+    voltage to the d and q current-PI outputs before the voltage limit.
+
+    `action_mode="dq"` (default): `Box(-1, 1, (2,), float32)`, the compensation voltage in units
+    of `max_voltage`, held for `action_period` control periods.
 
     | Num | Action          | Unit | Scale         | Min | Max |
     |-----|-----------------|------|---------------|-----|-----|
@@ -393,10 +414,40 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     | 1   | comp_q          | V    | max_voltage   | -1  | 1   |
 
     The voltage `action x max_voltage` (V, default max_voltage 10 V, the FFHC's output range)
-    is added to the d and q current-PI outputs before the voltage limit and held for
-    `action_period` control periods. Out-of-range actions are clipped to [-1, 1] (the clipped
-    value is what the reward's action effort and the observation's previous action see); an
-    action with NaN or inf, or not of shape (2,), raises `ValueError`.
+    is applied unchanged over the agent step.
+
+    `action_mode="harmonic"`: `Box(-1, 1, (12,), float32)`, d-q voltage Fourier coefficients
+    of the electrical orders h = 1, 6, 12 (`tasks.HARMONIC_ORDERS`), held for `action_period`
+    control periods. Every control period (10 kHz) the kernel synthesises
+    `comp_d = clip(max_voltage sum_h (d_cos_h cos(h theta_e) + d_sin_h sin(h theta_e)),
+    -max_voltage, max_voltage)`, and `comp_q` alike from the q coefficients, with theta_e the
+    sampled electrical angle that the drive's current PI uses in the same period
+    (`tasks.synthesise_harmonic`; `tasks.harmonic_to_voltage` is its numpy twin). The clip
+    keeps `max_voltage` the largest injection on each axis, as in "dq" mode.
+
+    | Num | Action     | Unit | Scale       | Min | Max |
+    |-----|------------|------|-------------|-----|-----|
+    | 0   | d_cos1     | V    | max_voltage | -1  | 1   |
+    | 1   | d_sin1     | V    | max_voltage | -1  | 1   |
+    | 2   | d_cos6     | V    | max_voltage | -1  | 1   |
+    | 3   | d_sin6     | V    | max_voltage | -1  | 1   |
+    | 4   | d_cos12    | V    | max_voltage | -1  | 1   |
+    | 5   | d_sin12    | V    | max_voltage | -1  | 1   |
+    | 6   | q_cos1     | V    | max_voltage | -1  | 1   |
+    | 7   | q_sin1     | V    | max_voltage | -1  | 1   |
+    | 8   | q_cos6     | V    | max_voltage | -1  | 1   |
+    | 9   | q_sin6     | V    | max_voltage | -1  | 1   |
+    | 10  | q_cos12    | V    | max_voltage | -1  | 1   |
+    | 11  | q_sin12    | V    | max_voltage | -1  | 1   |
+
+    A periodic ripple at a steady operating point is cancelled by constant coefficients, so
+    the agent can act every `action_period` control periods (e.g. 50: 5 ms) with a
+    12-number action instead of producing the 10 kHz waveform itself.
+
+    In both modes out-of-range actions are clipped to [-1, 1] (the clipped value is what the
+    reward's action effort sees); an action with NaN or inf, or not of the mode's shape,
+    raises `ValueError`. `info["records"]` (`record_periods=True`) holds each period's applied
+    voltage in its `layout.R_COMP_D` / `R_COMP_Q` columns.
 
     Timing: the observation holds the samples taken at the end of the last control period,
     t_(k+1), which is the very sample the drive's current PI uses at that instant; the action
@@ -425,13 +476,16 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     | 9   | cos_12theta_e | -     | 1     | -1  | 1   | cos of 12 x the electrical angle  |
     | 10  | omega_m       | rad/s | 500   | -10 | 10  | sampled mechanical (rotor) speed  |
     | 11  | Te_est        | N·m   | 30    | -10 | 10  | torque from sampled currents      |
-    | 12  | prev_action_d | -     | 1     | -1  | 1   | last clipped action (x max_voltage V) |
-    | 13  | prev_action_q | -     | 1     | -1  | 1   | last clipped action (x max_voltage V) |
+    | 12  | prev_action_d | -     | 1     | -1  | 1   | last comp_d / max_voltage         |
+    | 13  | prev_action_q | -     | 1     | -1  | 1   | last comp_q / max_voltage         |
 
     The currents are the controller's samples at the start of the control period: with a
     sensor offset (scenario "sensor_offset", randomisation) they differ from the true ones.
     The angle is the sampled rotor electrical angle theta_e = P_n theta_m; Te_est is eq. 6 on
     the sampled currents (it hides a sensor offset; the reward uses the true torque).
+    The previous action is the compensation voltage of the step's last control period over
+    `max_voltage`: the clipped action in "dq" mode, the last synthesised voltage in
+    "harmonic" mode (so the shape is the same in both modes).
 
     ## Rewards
 
@@ -446,12 +500,13 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     |---------------|--------------------------------------------|----------------|----------------|
     | torque_ripple | ((Te - mean_W Te) / 1 N·m)^2               | 1.0            | 0.0            |
     | bearing_force | mean_ch ((F_b - mean_W F_b) / 10 N)^2      | 0.0            | 1.0            |
-    | action_effort | a_d^2 + a_q^2 (clipped action)             | 0.01           | 0.01           |
+    | action_effort | sum of squares of the clipped action       | 0.01           | 0.01           |
     | failure       | 1 on a step ending in a physical failure   | 1000           | 1000           |
 
     Te is the TRUE electromagnetic torque (eq. 6 on the true currents, `layout.R_TE`), not the
     estimate from the sampled currents. Scales: `tasks.TORQUE_RIPPLE_SCALE` = 1 N·m,
-    `tasks.BEARING_FORCE_SCALE` = 10 N.
+    `tasks.BEARING_FORCE_SCALE` = 10 N. The action effort is a_d^2 + a_q^2 in "dq" mode and
+    the sum of the 12 squared coefficients in "harmonic" mode (once per agent step).
     Bearing-force channels: the dynamic bearing forces (k u + c v) of the three shafts; the
     tangential z direction by default, any of x (axial), y (radial), z with
     `bearing_directions` ("xyz" for all three). Uncompensated Condition 1 gives about 0.43
@@ -519,6 +574,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     | `scenario`             | str or `Scenario`      | "condition1"   |
     | `episode_duration`     | float, s               | 0.5            |
     | `action_period`        | int, control periods   | 1              |
+    | `action_mode`          | str                    | "dq"           |
     | `max_voltage`          | float, V               | 10.0           |
     | `reward_weights`       | dict[str, float]       | see Rewards    |
     | `params`               | str, IEDSParams, dict  | the scenario's |
@@ -536,6 +592,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
       for the registered TimeLimit.
     - `action_period`: control periods (100 µs) per agent step, in [1, 100000]; 1 = the agent
       acts at 10 kHz.
+    - `action_mode`: "dq" (the d-q voltage) or "harmonic" (its Fourier coefficients of
+      orders 1, 6, 12, synthesised every control period); see Action Space.
     - `max_voltage`: the action scale, in (0, U_dc/sqrt3] = (0, 66.4] V for the paper drive.
     - `reward_weights`: weights >= 0 of terms in `tasks.REWARD_TERMS`; the terms it names
       replace the defaults, unknown terms are rejected.
@@ -560,7 +618,12 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v0: Initial version (ieds-gym 0.1.0).
+    * v0: Initial version (ieds-gym 0.1.0). Within v0, the opt-in `action_mode="harmonic"`
+      was added. The default `action_mode="dq"` is bit-identical to the initial version
+      (dynamics, defaults, observation, reward and termination of the registered ids are
+      unchanged, and a test holds every lane of the batch to the single env in both modes),
+      so results of the ids stay comparable and the ids keep -v0; a run in the harmonic mode
+      is identified by its `action_mode` argument, as by any other make argument.
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 10,
@@ -571,6 +634,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
                  scenario: str | Scenario = "condition1",
                  episode_duration: float = DEFAULT_EPISODE_DURATION,
                  action_period: int = DEFAULT_ACTION_PERIOD,
+                 action_mode: str = DEFAULT_ACTION_MODE,
                  max_voltage: float = DEFAULT_MAX_VOLTAGE,
                  reward_weights: Mapping[str, float] | None = None,
                  params: str | IEDSParams | Mapping[str, float] | None = None,
@@ -581,7 +645,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         """See the class docstring for every argument (units, defaults, allowed values)."""
         self.config = EnvConfig.from_kwargs(
             reward_mode=reward_mode, scenario=scenario, episode_duration=episode_duration,
-            action_period=action_period, max_voltage=max_voltage, reward_weights=reward_weights,
+            action_period=action_period, action_mode=action_mode, max_voltage=max_voltage,
+            reward_weights=reward_weights,
             params=params, domain_randomization=domain_randomization,
             bearing_directions=bearing_directions, dt=dt, render_mode=render_mode,
             record_periods=record_periods, owner=type(self).__name__, **kwargs)
@@ -589,9 +654,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "control_period": cfg.control_period,
                          "dt": cfg.dt, "agent_period": cfg.action_period * cfg.control_period}
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (cfg.n_action,), np.float32)
         self.observation_space = spaces.Box(T.OBS_LOW, T.OBS_HIGH, dtype=np.float32)
         self.max_episode_steps = cfg.n_steps
+        self._a = np.zeros(cfg.n_action)
+        self._zero_a = np.zeros(2)
         self._s = np.zeros(K.N_LANE)
         self._k = np.zeros(K.N_CONST)
         self._work = np.zeros(WORK_SHAPE)
@@ -648,7 +715,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
             self._seg = ls.seg
             self._buf = np.zeros((K.N_CH, ls.window))
             st = K.lane_step(self._s, self._k, self._work, self._buf, self._seg, self._rec,
-                             0.0, 0.0, cfg.n_preroll, self._obs, self._out)
+                             self._zero_a, K.MODE_DQ, cfg.n_preroll, self._obs, self._out)
             if st == L.ST_OK:
                 break
             if cfg.deterministic or op:
@@ -669,10 +736,10 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------------- step ---
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Hold ``action`` (clipped to [-1, 1], x max_voltage V) for action_period periods.
+        """Apply ``action`` (clipped to [-1, 1]) for action_period periods (Action Space).
 
         Raises:
-            ValueError: action not of shape (2,) or not finite.
+            ValueError: action not of shape (2,) ("dq") / (12,) ("harmonic") or not finite.
             gymnasium.error.ResetNeeded: before the first reset or after a termination.
         """
         if self._needs_reset:
@@ -681,15 +748,18 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
                                            "ended in a physical failure (terminated)"))
         if type(action) is not np.ndarray:
             action = np.asarray(action, dtype=np.float64)
-        if action.shape != (2,):
-            raise ValueError(f"action must have shape (2,) (d, q compensation in [-1, 1]); "
-                             f"got shape {action.shape}")
-        a_d = float(action[0])
-        a_q = float(action[1])
-        if not (math.isfinite(a_d) and math.isfinite(a_q)):
+        cfg = self.config
+        if action.shape != (cfg.n_action,):
+            what = ("d, q compensation in [-1, 1]" if cfg.action_mode == "dq" else
+                    "harmonic coefficients in [-1, 1]: " + ", ".join(T.HARMONIC_ACTION_NAMES))
+            raise ValueError(f"action must have shape ({cfg.n_action},) with action_mode="
+                             f"{cfg.action_mode!r} ({what}); got shape {action.shape}")
+        a = self._a
+        a[:] = action
+        if not K.all_finite(a):
             raise ValueError(f"action must be finite; got {action!r}")
-        st = K.lane_step(self._s, self._k, self._work, self._buf, self._seg, self._rec, a_d, a_q,
-                         self.config.action_period, self._obs, self._out)
+        st = K.lane_step(self._s, self._k, self._work, self._buf, self._seg, self._rec, a,
+                         cfg.kernel_mode, cfg.action_period, self._obs, self._out)
         self._elapsed += 1
         o = self._out.tolist()
         rec = self._rec

@@ -72,7 +72,7 @@ class IEDSVectorEnv(VectorEnv):
         autoreset_mode: an ``AutoresetMode`` or its value ("NextStep", "SameStep",
             "Disabled").
         **env_kwargs: the arguments of ``IEDSEnv`` (reward_mode, scenario, episode_duration,
-            action_period, max_voltage, reward_weights, params, domain_randomization,
+            action_period, action_mode, max_voltage, reward_weights, params, domain_randomization,
             bearing_directions, dt, render_mode, record_periods).
 
     Seeding: ``reset(seed=s)`` seeds lane i with s + i, ``reset(seed=[s_0, ..., s_N-1])``
@@ -108,7 +108,7 @@ class IEDSVectorEnv(VectorEnv):
         self.metadata = {**type(self).metadata, "autoreset_mode": mode,
                          "control_period": cfg.control_period, "dt": cfg.dt,
                          "agent_period": cfg.action_period * cfg.control_period}
-        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (cfg.n_action,), np.float32)
         self.single_observation_space = spaces.Box(T.OBS_LOW, T.OBS_HIGH, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
@@ -209,7 +209,7 @@ class IEDSVectorEnv(VectorEnv):
         active = np.zeros(self.num_envs, bool)
         active[lanes] = True
         K.batch_step(self._S, self._K, self._WORK, self._BUF, self._SEG, self._REC, self._ZERO_A,
-                     self.config.n_preroll, active, self._OBS, self._OUT)
+                     K.MODE_DQ, self.config.n_preroll, active, self._OBS, self._OUT)
 
     def _reset_lanes(self, lanes: np.ndarray, op: Mapping[str, float]) -> None:
         """Start new episodes in ``lanes``: set-up and pre-roll, or the cached start."""
@@ -345,26 +345,29 @@ class IEDSVectorEnv(VectorEnv):
         """Step every lane (see the class docstring for the autoreset of finished lanes).
 
         Args:
-            actions: (N, 2) in [-1, 1] (clipped), d and q compensation in units of
-                max_voltage.
+            actions: (N, 2) ("dq": d and q compensation in units of max_voltage) or (N, 12)
+                ("harmonic": the coefficients of ``tasks.HARMONIC_ACTION_NAMES``), in
+                [-1, 1] (clipped).
 
         Raises:
-            ValueError: actions not of shape (N, 2) or not finite.
+            ValueError: actions not of shape (N, 2) / (N, 12) or not finite.
         """
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
+        cfg = self.config
         a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (n, 2):
-            raise ValueError(f"actions must have shape ({n}, 2) (one d, q action per lane); got "
-                             f"shape {a.shape}")
+        if a.shape != (n, cfg.n_action):
+            what = ("one d, q action per lane" if cfg.action_mode == "dq" else
+                    "12 harmonic coefficients per lane")
+            raise ValueError(f"actions must have shape ({n}, {cfg.n_action}) with action_mode="
+                             f"{cfg.action_mode!r} ({what}); got shape {a.shape}")
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
         if not K.all_finite(a):
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()
             raise ValueError(f"actions must be finite; lanes {bad} are not: {a[bad]!r}")
         mode = self.autoreset_mode
-        cfg = self.config
         # small-array numpy reductions cost ~1 us each: count_nonzero and preallocated masks
         # keep the per-step Python overhead low
         n_reset = np.count_nonzero(self._autoreset) if mode is AutoresetMode.NEXT_STEP else 0
@@ -376,7 +379,7 @@ class IEDSVectorEnv(VectorEnv):
             reset_now = self._FALSE.copy()
             active = self._TRUE.copy()
         K.batch_step(self._S, self._K, self._WORK, self._BUF, self._SEG, self._REC, a,
-                     cfg.action_period, active, self._OBS, self._OUT)
+                     cfg.kernel_mode, cfg.action_period, active, self._OBS, self._OUT)
         out = self._OUT
         status = out[:, K.Q_STATUS]
         rewards = out[:, K.Q_REWARD].copy()

@@ -1,0 +1,253 @@
+"""Residual mode: the agent learns a correction on top of a base policy (e.g. QPMR+FFHC).
+
+Three ways to learn the compensation voltage, each keeping the action a harmonic compensation
+voltage added to the current-loop outputs:
+
+* **dq** (the default): the raw d-q voltage at the control rate, ``action_mode="dq"``,
+  ``action_period=1`` (the env as registered);
+* **harmonic**: d-q voltage Fourier coefficients of the orders 1, 6 and 12, synthesised at
+  10 kHz inside the env from the electrical angle and updated every ``action_period`` control
+  periods: ``gymnasium.make(id, action_mode="harmonic", action_period=...)``, a feature of the
+  env (see ``IEDSEnv``'s Action Space), not a wrapper;
+* **residual** (this module): the applied action is the base policy's action plus
+  ``residual_gain`` x the agent's action, both computed from the same observation::
+
+      a_env = clip(a_base(obs) + residual_gain * clip(a_agent, -1, 1), -1, 1)
+
+  With the default ``residual_gain`` :data:`DEFAULT_RESIDUAL_GAIN` = 0.2 and the env's
+  default ``max_voltage`` = 10 V the agent moves the voltage by at most +-2 V per axis around
+  the base controller's, so a random initial agent cannot undo the base controller and
+  the exploration stays near a known-good policy.
+
+The base policy is any object with stable-baselines3's batched
+``predict(observation, state=None, episode_start=None, deterministic=True) -> (action, state)``
+(``baselines.policies.HCCPolicy`` for example). This package never imports ``baselines``:
+the caller builds the base policy and passes it in. Its memory (``state``) is kept here and
+reset where an episode starts. The base sees the env's raw observation; put
+``VecNormalize`` *outside* :class:`ResidualVecEnvWrapper` so that only the agent sees the
+normalised one.
+
+:class:`ResidualPolicy` evaluates an agent and its base as one policy (for the leaderboard).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+__all__ = ["DEFAULT_RESIDUAL_GAIN", "PredictPolicy", "ResidualActionWrapper",
+           "ResidualPolicy", "ResidualVecEnvWrapper", "combine_actions"]
+
+#: Default scale of the agent's action in the residual mode (fraction of max_voltage).
+DEFAULT_RESIDUAL_GAIN = 0.2
+
+
+class PredictPolicy(Protocol):
+    """Anything with stable-baselines3's ``predict`` (batched observations)."""
+
+    def predict(self, observation: np.ndarray, state: Any = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True,
+                ) -> tuple[np.ndarray, Any]: ...
+
+
+def combine_actions(base: np.ndarray, residual: np.ndarray, gain: float) -> np.ndarray:
+    """``clip(base + gain * clip(residual, -1, 1), -1, 1)`` as float32, shapes equal.
+
+    Raises:
+        ValueError: the shapes differ (the base policy's action does not fit the env).
+    """
+    b = np.asarray(base, dtype=np.float64)
+    r = np.asarray(residual, dtype=np.float64)
+    if b.shape != r.shape:
+        raise ValueError(f"the base policy returned actions of shape {b.shape}, the agent "
+                         f"{r.shape}: a residual agent needs a base policy for the same action "
+                         "space (the residual mode works with action_mode='dq')")
+    return np.clip(b + gain * np.clip(r, -1.0, 1.0), -1.0, 1.0).astype(np.float32)
+
+
+def _check_gain(gain: float) -> float:
+    if isinstance(gain, bool) or not isinstance(gain, (int, float)) \
+            or not (np.isfinite(gain) and 0.0 < gain <= 1.0):
+        raise ValueError(f"residual_gain = {gain!r}: allowed range (0, 1] (fraction of the "
+                         "action range)")
+    return float(gain)
+
+
+def _check_base(base: Any) -> None:
+    if not callable(getattr(base, "predict", None)):
+        raise TypeError(f"base_policy must have an SB3-style predict(observation, state, "
+                        f"episode_start, deterministic) method; got {type(base).__name__}")
+
+
+def _base_action(base: PredictPolicy, obs: np.ndarray, state: Any, episode_start: np.ndarray,
+                 n_act: int) -> tuple[np.ndarray, Any]:
+    action, state = base.predict(obs, state=state, episode_start=episode_start,
+                                 deterministic=True)
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (obs.shape[0], n_act):
+        raise ValueError(f"the base policy returned actions of shape {a.shape} for {obs.shape[0]} "
+                         f"observations; the env needs ({obs.shape[0]}, {n_act}) (the residual "
+                         "mode works with action_mode='dq')")
+    return a, state
+
+
+class ResidualActionWrapper(gym.Wrapper):
+    """A single env whose action is a residual on top of ``base_policy`` (module docstring).
+
+    The action space is the env's (``Box(-1, 1, (2,))`` for ``action_mode="dq"``); the applied
+    action is ``clip(a_base(obs) + residual_gain * clip(action, -1, 1), -1, 1)`` with ``obs``
+    the observation the agent acts on. ``info["base_action"]`` and ``info["applied_action"]``
+    report both parts.
+
+    :param env: the env (its action space a ``Box``).
+    :param base_policy: an object with SB3's batched ``predict``; called with one-row batches,
+        its state reset at every ``reset``.
+    :param residual_gain: scale of the agent's action, in (0, 1].
+    """
+
+    def __init__(self, env: gym.Env, base_policy: PredictPolicy,
+                 residual_gain: float = DEFAULT_RESIDUAL_GAIN):
+        super().__init__(env)
+        if not isinstance(env.action_space, spaces.Box):
+            raise TypeError(f"the residual mode needs a Box action space; got {env.action_space}")
+        _check_base(base_policy)
+        self.base_policy = base_policy
+        self.residual_gain = _check_gain(residual_gain)
+        self._n_act = int(np.prod(env.action_space.shape))
+        self._obs: np.ndarray | None = None
+        self._state: Any = None
+        self._start = np.ones(1, bool)
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = np.asarray(obs)
+        self._state = None
+        self._start = np.ones(1, bool)
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if self._obs is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        base, self._state = _base_action(self.base_policy, self._obs[None], self._state,
+                                         self._start, self._n_act)
+        self._start = np.zeros(1, bool)
+        applied = combine_actions(base[0], np.asarray(action).reshape(self._n_act),
+                                  self.residual_gain)
+        obs, reward, terminated, truncated, info = self.env.step(applied)
+        self._obs = np.asarray(obs)
+        info["base_action"] = base[0].astype(np.float32)
+        info["applied_action"] = applied
+        return obs, reward, terminated, truncated, info
+
+
+class ResidualVecEnvWrapper(VecEnvWrapper):
+    """The SB3 ``VecEnv`` version of :class:`ResidualActionWrapper`, batched over the lanes.
+
+    The base policy is called once per step with the (N, n_obs) raw observations and its
+    state; ``episode_start`` is True for every lane after ``reset`` and for the lanes that
+    finished in the previous step (SB3 resets them inside ``step_wait``), so the base memory
+    restarts with each episode exactly as in evaluation. Wrap ``VecNormalize`` around this
+    wrapper, not inside it.
+
+    :param venv: the SB3 VecEnv (e.g. :func:`agents.sb3_vec_env.make_sb3_vec_env`).
+    :param base_policy: an object with SB3's batched ``predict``.
+    :param residual_gain: scale of the agent's action, in (0, 1].
+    """
+
+    def __init__(self, venv: VecEnv, base_policy: PredictPolicy,
+                 residual_gain: float = DEFAULT_RESIDUAL_GAIN):
+        if not isinstance(venv.action_space, spaces.Box):
+            raise TypeError(f"the residual mode needs a Box action space; got "
+                            f"{venv.action_space}")
+        _check_base(base_policy)
+        super().__init__(venv)
+        self.base_policy = base_policy
+        self.residual_gain = _check_gain(residual_gain)
+        self._n_act = int(np.prod(venv.action_space.shape))
+        self._obs: np.ndarray | None = None
+        self._state: Any = None
+        self._start = np.ones(venv.num_envs, bool)
+        self._applied: np.ndarray | None = None
+
+    def reset(self) -> VecEnvObs:
+        obs = self.venv.reset()
+        self._obs = np.asarray(obs)
+        self._state = None
+        self._start = np.ones(self.num_envs, bool)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        base, self._state = _base_action(self.base_policy, self._obs, self._state, self._start,
+                                         self._n_act)
+        self._applied = combine_actions(base, np.asarray(actions), self.residual_gain)
+        self.venv.step_async(self._applied)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self._obs = np.asarray(obs)
+        self._start = np.asarray(dones, bool).copy()
+        return obs, rewards, dones, infos
+
+
+class ResidualPolicy:
+    """An agent and its base policy evaluated as one SB3-style policy.
+
+    ``predict`` returns ``clip(a_base(obs) + residual_gain * clip(a_agent(obs), -1, 1), -1, 1)``;
+    both see the same raw observation (the agent normalises it itself, as
+    :class:`agents.policy_io.AgentPolicy` does). The state is the pair
+    ``(agent_state, base_state)``; ``episode_start`` is passed to both.
+
+    :param agent: the trained residual agent (an object with SB3's ``predict`` on raw
+        observations, e.g. :func:`agents.policy_io.load_policy`).
+    :param base: the base policy it was trained on (the caller builds it, e.g.
+        ``baselines.policies.make_policy("qpmr_ffhc")``).
+    :param residual_gain: the gain it was trained with (default: the agent's
+        ``residual_gain`` attribute when it has one, else :data:`DEFAULT_RESIDUAL_GAIN`).
+    """
+
+    def __init__(self, agent: PredictPolicy, base: PredictPolicy,
+                 residual_gain: float | None = None):
+        _check_base(agent)
+        _check_base(base)
+        self.agent = agent
+        self.base = base
+        if residual_gain is None:
+            residual_gain = getattr(agent, "residual_gain", None) or DEFAULT_RESIDUAL_GAIN
+        self.residual_gain = _check_gain(residual_gain)
+
+    @property
+    def name(self) -> str:
+        return f"{getattr(self.agent, 'name', 'agent')}+{getattr(self.base, 'name', 'base')}"
+
+    def predict(self, observation: np.ndarray, state: tuple[Any, Any] | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True,
+                ) -> tuple[np.ndarray, tuple[Any, Any]]:
+        """Action for one observation (n_obs,) or a batch (n, n_obs); float32, same batch."""
+        obs = np.asarray(observation)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        if state is None:
+            s_agent, s_base = None, None
+        else:
+            s_agent, s_base = state
+        start = None if episode_start is None else \
+            np.asarray(episode_start, bool).reshape(batch.shape[0])
+        a_agent, s_agent = self.agent.predict(batch, state=s_agent, episode_start=start,
+                                              deterministic=deterministic)
+        a_base, s_base = self.base.predict(batch, state=s_base, episode_start=start,
+                                           deterministic=True)
+        a_agent = np.asarray(a_agent).reshape(batch.shape[0], -1)
+        a = combine_actions(np.asarray(a_base).reshape(a_agent.shape[0], -1), a_agent,
+                            self.residual_gain)
+        return (a[0] if single else a), (s_agent, s_base)
+
+    def __repr__(self) -> str:
+        return f"ResidualPolicy({self.agent!r}, {self.base!r}, gain={self.residual_gain:g})"

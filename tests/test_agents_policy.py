@@ -1,0 +1,342 @@
+"""Tests of the shipped-policy format (agents.policy_io) and the residual mode (agents.wrappers)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecNormalize
+
+import ieds_gym
+from agents.policy_io import (
+    AgentPolicy,
+    PolicyLoadError,
+    export_policy,
+    load_policy,
+    load_sb3_zip,
+)
+from agents.sb3_vec_env import make_sb3_vec_env
+from agents.wrappers import (
+    DEFAULT_RESIDUAL_GAIN,
+    ResidualActionWrapper,
+    ResidualPolicy,
+    ResidualVecEnvWrapper,
+    combine_actions,
+)
+from ieds_gym import tasks as T
+
+IDS = list(ieds_gym.ENV_IDS)
+HARMONIC = dict(action_mode="harmonic", action_period=10, max_voltage=2.0,
+                episode_duration=0.004)
+
+
+def _trained(activation=th.nn.Tanh, norm=True, env_kw=HARMONIC, seed=0):
+    """A tiny PPO after a few updates, with its (trained) VecNormalize."""
+    venv = make_sb3_vec_env(IDS[0], num_envs=2, full_info=False, **env_kw)
+    if norm:
+        venv = VecNormalize(venv, gamma=0.9)
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=2, seed=seed,
+                device="cpu", policy_kwargs=dict(net_arch=[16, 8], activation_fn=activation,
+                                                 log_std_init=-1.0))
+    model.learn(32)
+    return model, (venv if norm else None)
+
+
+def _observations(n: int = 64) -> np.ndarray:
+    """Real observations of the env plus random ones inside the observation box."""
+    env = gym.make(IDS[0], **HARMONIC)
+    obs, _ = env.reset(seed=0)
+    rows = [obs]
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        obs, *_ = env.step(rng.uniform(-0.3, 0.3, 12).astype(np.float32))
+        rows.append(obs)
+    box = rng.uniform(-1, 1, (n - len(rows), T.N_OBS)).astype(np.float32)
+    return np.vstack([np.array(rows), box])
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    model, vn = _trained()
+    d = export_policy(model, tmp_path_factory.mktemp("pol") / "ppo", vec_normalize=vn,
+                      env_id=IDS[0], env_kwargs=HARMONIC, training={"timesteps": 32})
+    return model, vn, d
+
+
+# ------------------------------------------------------------------- round trip ---
+def test_round_trip_equals_sb3_deterministic_action(exported):
+    model, vn, d = exported
+    pol = load_policy(d)
+    assert isinstance(pol, AgentPolicy)
+    assert pol.action_mode == "harmonic" and pol.env_id == IDS[0]
+    assert pol.interface_kwargs == {"action_mode": "harmonic", "action_period": 10,
+                                    "max_voltage": 2.0}
+    obs = _observations()
+    ours, state = pol.predict(obs)
+    ref, _ = model.predict(vn.normalize_obs(obs), deterministic=True)
+    assert state is None and ours.dtype == np.float32 and ours.shape == (len(obs), 12)
+    np.testing.assert_allclose(ours, ref, atol=2e-6, rtol=0)
+    one, _ = pol.predict(obs[0])
+    assert one.shape == (12,)
+    np.testing.assert_array_equal(one, ours[0])
+    # the files: plain arrays and JSON
+    with np.load(d / "policy.npz", allow_pickle=False) as z:
+        assert all(z[k].dtype == np.float32 for k in z.files)
+    cfg = json.loads((d / "policy.json").read_text())
+    assert cfg["architecture"] == {"hidden_sizes": [16, 8], "activation": "tanh",
+                                   "output": cfg["architecture"]["output"]}
+    assert len(cfg["obs_normalization"]["mean"]) == T.N_OBS
+    assert cfg["training"] == {"timesteps": 32}
+    assert load_policy(d / "policy.json").name == "ppo"
+
+
+@pytest.mark.parametrize("activation, norm", [(th.nn.ReLU, True), (th.nn.Tanh, False)])
+def test_round_trip_relu_and_without_normalisation(tmp_path, activation, norm):
+    model, vn = _trained(activation, norm, env_kw={"episode_duration": 0.001})
+    d = export_policy(model, tmp_path / "p", vec_normalize=vn, env_id=IDS[0],
+                      env_kwargs={"episode_duration": 0.001})
+    pol = load_policy(d)
+    obs = _observations()
+    ref, _ = model.predict(vn.normalize_obs(obs) if vn is not None else obs,
+                           deterministic=True)
+    np.testing.assert_allclose(pol.predict(obs)[0], ref, atol=2e-6, rtol=0)
+    assert pol.action_mode == "dq" and pol.predict(obs)[0].shape == (len(obs), 2)
+
+
+def test_stochastic_predict_samples_around_the_mean(exported):
+    _, _, d = exported
+    pol = load_policy(d)
+    obs = np.repeat(_observations()[:1], 2000, axis=0)
+    det = pol.predict(obs)[0]
+    sto = pol.predict(obs, deterministic=False)[0]
+    assert not np.array_equal(det, sto)
+    np.testing.assert_allclose(sto.std(axis=0), np.exp(-1.0), rtol=0.15)
+
+
+def test_sb3_zip_loader(tmp_path, exported):
+    model, vn, _ = exported
+    model.save(tmp_path / "m.zip")
+    vn.save(str(tmp_path / "vecnormalize.pkl"))
+    pol = load_sb3_zip(tmp_path / "m.zip")
+    obs = _observations()
+    np.testing.assert_array_equal(pol.predict(obs, deterministic=True)[0],
+                                  model.predict(vn.normalize_obs(obs), deterministic=True)[0])
+    assert load_policy(tmp_path / "m.zip").n_act == 12
+    with pytest.raises(PolicyLoadError, match="does not exist"):
+        load_sb3_zip(tmp_path / "none.zip")
+    (tmp_path / "junk.zip").write_bytes(b"not a zip")
+    with pytest.raises(PolicyLoadError, match="not a stable-baselines3 PPO model"):
+        load_sb3_zip(tmp_path / "junk.zip")
+    with pytest.raises(PolicyLoadError, match="VecNormalize file"):
+        load_sb3_zip(tmp_path / "m.zip", tmp_path / "none.pkl")
+
+
+# -------------------------------------------------------------------- bad inputs ---
+def _copy(d, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(d, out)
+    return out
+
+
+def _edit_json(d, fn):
+    p = d / "policy.json"
+    cfg = json.loads(p.read_text())
+    fn(cfg)
+    p.write_text(json.dumps(cfg))
+
+
+def test_missing_files(tmp_path, exported):
+    with pytest.raises(PolicyLoadError, match=r"does not exist; pass a directory with "
+                                              r"policy.json and policy.npz"):
+        load_policy(tmp_path / "nothing")
+    d = _copy(exported[2], tmp_path)
+    (d / "policy.npz").unlink()
+    with pytest.raises(PolicyLoadError, match=r"the model file 'policy.npz' is missing"):
+        load_policy(d)
+    (d / "policy.json").unlink()
+    with pytest.raises(PolicyLoadError, match=r"policy.json is missing"):
+        load_policy(d)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda c: c.update(format="pickle"), r"corrupted or not an ieds-gym policy: format"),
+    (lambda c: c.update(format_version=9), r"format_version = 9"),
+    (lambda c: c.pop("architecture"), r"key 'architecture' is missing"),
+    (lambda c: c["architecture"].update(activation="gelu"), r"activation = 'gelu'"),
+    (lambda c: c["obs_normalization"].update(mean=[0.0]), r"obs_normalization.mean must hold "
+                                                          r"14 finite numbers"),
+    (lambda c: c["weights"].update(file="../x.npz"), r"plain file name"),
+    (lambda c: c.update(action_shape=[2]), r"action_low must hold 2 finite numbers"),
+])
+def test_corrupted_config(tmp_path, exported, edit, match):
+    d = _copy(exported[2], tmp_path)
+    _edit_json(d, edit)
+    with pytest.raises(PolicyLoadError, match=match):
+        load_policy(d)
+
+
+def test_mismatched_architecture_and_corrupted_weights(tmp_path, exported):
+    d = _copy(exported[2], tmp_path)
+    _edit_json(d, lambda c: c["architecture"].update(hidden_sizes=[16, 16]))
+    with pytest.raises(PolicyLoadError, match=r"'hidden_1_weight' has shape \(8, 16\); the "
+                                              r"architecture in policy.json needs \(16, 16\)"):
+        load_policy(d)
+    d2 = tmp_path / "c2"
+    shutil.copytree(exported[2], d2)
+    (d2 / "policy.json").write_text("{not json")
+    with pytest.raises(PolicyLoadError, match="not valid JSON"):
+        load_policy(d2)
+    d3 = tmp_path / "c3"
+    shutil.copytree(exported[2], d3)
+    with open(d3 / "policy.npz", "ab") as f:
+        f.write(b"tampered")
+    with pytest.raises(PolicyLoadError, match="SHA-256 .* does not match"):
+        load_policy(d3)
+    # an object array needs pickle: refused even with a matching checksum
+    d4 = tmp_path / "c4"
+    shutil.copytree(exported[2], d4)
+    with np.load(d4 / "policy.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["log_std"] = np.array([object()] * 12, dtype=object)
+    np.savez(d4 / "policy.npz", **arrays)
+    import hashlib
+
+    digest = hashlib.sha256((d4 / "policy.npz").read_bytes()).hexdigest()
+    _edit_json(d4, lambda c: c["weights"].update(sha256=digest))
+    with pytest.raises(PolicyLoadError, match="not a plain-array .npz"):
+        load_policy(d4)
+    with pytest.raises(PolicyLoadError, match=r"missing arrays \['log_std'\]"):
+        AgentPolicy(json.loads((exported[2] / "policy.json").read_text()),
+                    {k: v for k, v in arrays.items() if k != "log_std"})
+
+
+def test_policy_with_wrong_action_shape_for_the_env(exported):
+    pol = load_policy(exported[2])
+    dq_env = gym.make(IDS[0])
+    with pytest.raises(PolicyLoadError, match=r"outputs actions of shape \(12,\) "
+                                              r"\(action_mode='harmonic'\); the env expects "
+                                              r"\(2,\). Make the env with"):
+        pol.check_env(dq_env)
+    with pytest.raises(PolicyLoadError, match=r"action_period = 5 \(policy: 10\)"):
+        pol.check_env(gym.make(IDS[0], **{**HARMONIC, "action_period": 5}))
+    pol.check_env(gym.make(IDS[0], **HARMONIC))
+    pol.check_env(make_sb3_vec_env(IDS[0], num_envs=2, **HARMONIC))
+    pol.check_env(gym.make_vec(IDS[0], num_envs=2, **HARMONIC))
+    with pytest.raises(ValueError, match=r"reads observations of shape \(14,\)"):
+        pol.predict(np.zeros((3, 5)))
+
+
+# ---------------------------------------------------------------------- residual ---
+class CountingBase:
+    """A stateful base policy: action = 0.5 * clip(i_meas) + 0.01 x (steps since the episode
+    start); records what it saw."""
+
+    def __init__(self):
+        self.seen: list[np.ndarray] = []
+        self.starts: list[np.ndarray] = []
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation)
+        n = obs.shape[0]
+        if state is None:
+            state = np.zeros(n)
+        if episode_start is not None:
+            state = np.where(episode_start, 0.0, state)
+        self.seen.append(obs.copy())
+        self.starts.append(np.asarray(episode_start).copy())
+        a = 0.5 * np.clip(obs[:, 0:2], -1, 1) + 0.01 * state[:, None]
+        return a.astype(np.float32), state + 1.0
+
+
+def test_combine_actions():
+    out = combine_actions(np.array([0.9, -0.5]), np.array([2.0, -0.5]), 0.2)
+    np.testing.assert_allclose(out, [1.0, -0.6], atol=1e-7)
+    assert out.dtype == np.float32
+    with pytest.raises(ValueError, match="base policy returned actions of shape"):
+        combine_actions(np.zeros(2), np.zeros(12), 0.2)
+
+
+def test_residual_vec_env_wrapper_adds_gain_times_agent_and_resets_base_state():
+    kw = dict(episode_duration=0.0005)  # 5 steps per episode
+    base = CountingBase()
+    venv = ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0], num_envs=2, **kw), base, 0.25)
+    ref = make_sb3_vec_env(IDS[0], num_envs=2, **kw)
+    ref_base = CountingBase()
+    obs, obs_ref = venv.reset(), ref.reset()
+    np.testing.assert_array_equal(obs, obs_ref)
+    state, start = None, np.ones(2, bool)
+    rng = np.random.default_rng(0)
+    for step in range(12):
+        a = rng.uniform(-1.5, 1.5, (2, 2)).astype(np.float32)
+        b, state = ref_base.predict(obs_ref, state, start)
+        o_ref, r_ref, d_ref, _ = ref.step(combine_actions(b, a, 0.25))
+        obs, r, d, _ = venv.step(a)
+        np.testing.assert_array_equal(obs, o_ref)
+        np.testing.assert_array_equal(r, r_ref)
+        np.testing.assert_array_equal(base.seen[-1], ref_base.seen[-1])  # raw observations
+        start, obs_ref = d_ref, o_ref
+        if step in (0, 5, 10):  # after reset and after each autoreset
+            assert base.starts[-1].all()
+        else:
+            assert not base.starts[-1].any()
+
+
+def test_residual_action_wrapper_single_env():
+    base = CountingBase()
+    env = ResidualActionWrapper(gym.make(IDS[0], episode_duration=0.0005), base)
+    assert env.residual_gain == DEFAULT_RESIDUAL_GAIN
+    ref = gym.make(IDS[0], episode_duration=0.0005)
+    obs, _ = env.reset(seed=0)
+    o_ref, _ = ref.reset(seed=0)
+    ref_base, state = CountingBase(), None
+    for step in range(5):
+        a = np.array([0.5, -1.0], np.float32)
+        b, state = ref_base.predict(o_ref[None], state, np.array([step == 0]))
+        o_ref, r_ref, *_ = ref.step(combine_actions(b[0], a, DEFAULT_RESIDUAL_GAIN))
+        obs, r, term, trunc, info = env.step(a)
+        np.testing.assert_array_equal(obs, o_ref)
+        assert r == r_ref
+        np.testing.assert_array_equal(info["applied_action"],
+                                      combine_actions(b[0], a, DEFAULT_RESIDUAL_GAIN))
+    assert trunc
+    env.reset()
+    env.step(np.zeros(2, np.float32))
+    assert base.starts[-1].all()
+
+
+def test_residual_policy_combines_agent_and_base(exported):
+    class Half:
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.full((np.asarray(observation).shape[0], 2), 0.5, np.float32), None
+
+    base = CountingBase()
+    pol = ResidualPolicy(Half(), base, residual_gain=0.4)
+    obs = _observations(4)
+    a, state = pol.predict(obs, None, np.ones(4, bool))
+    np.testing.assert_allclose(a, np.clip(0.5 * np.clip(obs[:, :2], -1, 1) + 0.2, -1, 1),
+                               atol=1e-6)
+    a2, state = pol.predict(obs, state, np.zeros(4, bool))
+    np.testing.assert_allclose(a2 - a, 0.01, atol=1e-6)  # the base state advanced
+    single, _ = pol.predict(obs[0])
+    assert single.shape == (2,)
+    with pytest.raises(ValueError, match="base policy returned actions of shape"):
+        ResidualPolicy(load_policy(exported[2]), CountingBase()).predict(obs)
+    with pytest.raises(TypeError, match="predict"):
+        ResidualPolicy(Half(), object())
+    with pytest.raises(ValueError, match=r"residual_gain = 0.*\(0, 1\]"):
+        ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0]), base, 0.0)
+
+
+def test_residual_with_the_real_baseline():
+    policies = pytest.importorskip("baselines.policies")
+    venv = ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0], num_envs=2, episode_duration=0.001),
+                                 policies.make_policy("qpmr_ffhc"))
+    venv.reset()
+    for _ in range(15):
+        obs, r, d, _ = venv.step(np.zeros((2, 2), np.float32))
+    assert np.all(np.isfinite(obs)) and d.shape == (2,)
