@@ -248,6 +248,16 @@ class TrainResult:
     manifest: dict[str, Any] = field(default_factory=dict)
 
 
+def _repo_relative(path: str) -> str:
+    """``path`` relative to the repository root when it lies inside it (manifests and shipped
+    policies should not carry the build machine's absolute paths)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except (ValueError, OSError):
+        return path
+
+
 def _have_tensorboard() -> bool:
     try:
         import tensorboard  # noqa: F401
@@ -334,7 +344,7 @@ def train(cfg: AgentConfig, out_dir: str | Path | None = None, *, timesteps: int
 
     residual = ({"base": cfg.residual["base"], "gain": cfg.residual["gain"]}
                 if cfg.residual["enabled"] else None)
-    training_info = {"command": command, "config_source": cfg.source,
+    training_info = {"command": command, "config_source": _repo_relative(cfg.source),
                      "config_sha256": cfg.sha256, "config_version": cfg.config_version,
                      "seed": seed, "n_envs": n, "timesteps_requested": total}
     export_kw = {"env_id": cfg.env_id, "env_kwargs": cfg.env, "name": name,

@@ -80,12 +80,15 @@ def write_readme(name: str, m: dict, zero: dict, base: dict) -> None:
         f"base policy `{res['base']}`; evaluate\n`agents.wrappers.ResidualPolicy(agent, "
         f"baselines.policies.make_policy(\"{res['base']}\"))`. Training needs the base\n"
         "policy object too (the CLI builds it from `[residual] base`).")
+    weights = "(the id's reward weights)" if "reward_weights" not in kw else \
+        f"(reward weights {kw['reward_weights']} on top of the id's defaults)"
     text = f"""# {name}
 
 PPO ({pj['architecture']['activation']} MLP {pj['architecture']['hidden_sizes']}) on
 `{pj['env_id']}`, `action_mode="{kw.get('action_mode', 'dq')}"`,
 `action_period={kw.get('action_period', 1)}`, `max_voltage={kw.get('max_voltage', 10.0)}`,
-trained on `{kw.get('scenario', 'condition1')}` with episodes of {kw.get('episode_duration')} s.
+trained on `{kw.get('scenario', 'condition1')}` with episodes of {kw.get('episode_duration')} s
+{weights}.
 
 Files: `policy.npz` (float32 weights, loaded with `allow_pickle=False`) and `policy.json`
 (architecture, observation normalisation, env arguments, budget). Load with

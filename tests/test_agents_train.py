@@ -104,7 +104,6 @@ def test_train_errors_are_clear(tmp_path, capsys):
     assert "training was asked for 'ieds_gym/BearingForce-v0'" in capsys.readouterr().err
 
 
-@pytest.mark.slow
 def test_residual_training_with_a_base_policy(tmp_path):
     policies = pytest.importorskip("baselines.policies")
     cfg = _config(tmp_path, residual='enabled = true\nbase = "qpmr_ffhc"\ngain = 0.2')
@@ -118,7 +117,6 @@ def test_residual_training_with_a_base_policy(tmp_path):
     assert pol.residual_gain == 0.2 and pol.action_mode == "dq"
 
 
-@pytest.mark.slow
 def test_same_command_same_policy(tmp_path):
     """Training is deterministic on CPU: the same command gives the same weights, bit for bit."""
     cfg = _config(tmp_path)
