@@ -303,7 +303,8 @@ def train(cfg: AgentConfig, out_dir: str | Path | None = None, *, timesteps: int
     :param progress_bar: show the tqdm bar.
     :param base_policy: the base policy of a residual config.
     :param tensorboard: write TensorBoard logs.
-    :param name: the exported policy's name (default: ``ppo_<reward_mode>``).
+    :param name: the exported policy's name (default: ``ppo_<reward_mode>``, plus
+        ``_<variant>`` for a ``<Name>-v0.<variant>.toml`` config).
     :param command: the command line recorded in the manifest (default: ``sys.argv``).
     :param callbacks: extra SB3 callbacks (e.g. a wall-clock stop for comparisons).
     """
@@ -326,7 +327,8 @@ def train(cfg: AgentConfig, out_dir: str | Path | None = None, *, timesteps: int
     out.mkdir(parents=True, exist_ok=True)
     th.set_num_threads(t["torch_threads"])
     reward_mode = ieds_gym.ENV_IDS[cfg.env_id]
-    name = name or f"ppo_{reward_mode}"
+    variant = Path(cfg.source).stem.split(".", 1)[1] if "." in Path(cfg.source).stem else ""
+    name = name or f"ppo_{reward_mode}" + (f"_{variant}" if variant else "")
     command = command or " ".join(["ieds-gym train" if Path(sys.argv[0]).name == "ieds-gym"
                                    else sys.argv[0], *sys.argv[1:]])
     started = datetime.now(UTC)

@@ -80,6 +80,7 @@ def test_train_writes_model_stats_logs_policy_and_manifest(tmp_path, capsys):
     assert m["wall_time_s"] > 0 and m["exported"] == "best"
     assert m["best_eval"]["timesteps"] in (16, 32, 48, 64)
     pol = load_policy(out / "policy")
+    assert pol.name == "ppo_torque_ripple"
     tr = pol.config["training"]
     assert tr["timesteps"] == 64 and tr["seed"] == 3 and "machine" in tr and tr["command"]
     # the exported best policy equals the SB3 best model with its statistics
@@ -115,6 +116,7 @@ def test_residual_training_with_a_base_policy(tmp_path):
                            "--no-progress"), base_policy=policies.make_policy("qpmr_ffhc")) == 0
     pol = load_policy(out / "policy")
     assert pol.residual_gain == 0.2 and pol.action_mode == "dq"
+    assert pol.name == "ppo_torque_ripple"  # the file is TorqueRipple-v0.toml: no variant
 
 
 def test_same_command_same_policy(tmp_path):
