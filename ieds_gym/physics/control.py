@@ -17,6 +17,30 @@ from . import layout as L
 from .motor import SQRT3, inv_clarke, inv_park, inverter_error_ab, sample_currents, torque
 
 
+@njit(cache=True, inline="always")
+def _measure(x, p):
+    """What the drive samples at state x: electrical angle, speed, sin/cos, true phase
+    currents and the sensed (offset-corrupted) d-q currents."""
+    th_e = p[L.P_POLE_PAIRS] * x[L.X_TH0]
+    w_m = x[L.X_OM0]
+    s = math.sin(th_e)
+    co = math.cos(th_e)
+    i_al, i_be = inv_park(x[L.X_ID], x[L.X_IQ], s, co)
+    ia, ib, ic = inv_clarke(i_al, i_be)
+    id_m, iq_m = sample_currents(ia, ib, s, co, p)
+    return th_e, w_m, s, co, ia, ib, ic, id_m, iq_m
+
+
+@njit(cache=True, inline="always")
+def _speed_pi(c, p, w_m: float):
+    """Speed PI in torque units with a clamped integrator (anti-windup): the updated
+    integrator and the torque reference, N·m. Pure: the caller decides whether to store."""
+    tmax = p[L.P_TMAX]
+    e_w = c[L.C_WREF] - w_m
+    iw = min(max(c[L.C_INT_W] + p[L.P_KIW] * p[L.P_TS] * e_w, -tmax), tmax)
+    return iw, min(max(p[L.P_KPW] * e_w + iw, -tmax), tmax)
+
+
 @njit(cache=True)
 def sample_into(x, c, p) -> None:
     """Write what the controller measures at state x into ``c`` (C_ID_M .. C_TE_EST, C_TH_E,
@@ -25,18 +49,8 @@ def sample_into(x, c, p) -> None:
     control update will use: the observation an agent acts on has the same one-period delay to
     the inverter as the current PI.
     """
-    pp = p[L.P_POLE_PAIRS]
-    th_e = pp * x[L.X_TH0]
-    w_m = x[L.X_OM0]
-    s = math.sin(th_e)
-    co = math.cos(th_e)
-    i_al, i_be = inv_park(x[L.X_ID], x[L.X_IQ], s, co)
-    ia, ib, _ = inv_clarke(i_al, i_be)
-    id_m, iq_m = sample_currents(ia, ib, s, co, p)
-    tmax = p[L.P_TMAX]
-    e_w = c[L.C_WREF] - w_m
-    iw = min(max(c[L.C_INT_W] + p[L.P_KIW] * p[L.P_TS] * e_w, -tmax), tmax)
-    t_ref = min(max(p[L.P_KPW] * e_w + iw, -tmax), tmax)
+    th_e, w_m, s, co, ia, ib, ic, id_m, iq_m = _measure(x, p)
+    _, t_ref = _speed_pi(c, p, w_m)
     c[L.C_ID_M] = id_m
     c[L.C_IQ_M] = iq_m
     c[L.C_ID_REF] = 0.0
@@ -60,23 +74,11 @@ def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
         p: parameter vector.
         comp_d, comp_q: harmonic compensation voltage added to the d and q loop outputs, V.
     """
-    pp = p[L.P_POLE_PAIRS]
-    th_e = pp * x[L.X_TH0]
-    w_m = x[L.X_OM0]
-    w_e = pp * w_m
-    s = math.sin(th_e)
-    co = math.cos(th_e)
-    i_al, i_be = inv_park(x[L.X_ID], x[L.X_IQ], s, co)
-    ia, ib, ic = inv_clarke(i_al, i_be)
-    id_m, iq_m = sample_currents(ia, ib, s, co, p)
+    th_e, w_m, s, co, ia, ib, ic, id_m, iq_m = _measure(x, p)
+    w_e = p[L.P_POLE_PAIRS] * w_m
     ts = p[L.P_TS]
-    # speed PI in torque units, clamped integrator (anti-windup)
-    tmax = p[L.P_TMAX]
-    e_w = c[L.C_WREF] - w_m
-    iw = c[L.C_INT_W] + p[L.P_KIW] * ts * e_w
-    iw = min(max(iw, -tmax), tmax)
+    iw, t_ref = _speed_pi(c, p, w_m)
     c[L.C_INT_W] = iw
-    t_ref = min(max(p[L.P_KPW] * e_w + iw, -tmax), tmax)
     iq_ref = t_ref / p[L.P_KT]
     id_ref = 0.0
     # current PI with decoupling, plus the harmonic compensation voltage
