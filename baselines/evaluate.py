@@ -2,7 +2,7 @@
 the shock response of Condition 2 and the paper's RMSE quantities (Tables 10-12).
 
 All figures come from physical signals (true torque, true currents, forces) of two
-:class:`ieds_gym.simulate.SimulationResult` objects of the same scenario, sampled on the same
+:class:`ieds_gym.analysis.simulate.SimulationResult` objects of the same scenario, sampled on the same
 time grid. Windows:
 
 * steady scenarios (Condition 1, sensor offset, operating points): from
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from ieds_gym import metrics
-from ieds_gym.simulate import SimulationResult
+from ieds_gym.analysis import metrics
+from ieds_gym.analysis.simulate import SimulationResult
 
 from .run import metrics_start
 

@@ -1,4 +1,4 @@
-"""Run a baseline controller on a scenario, closed loop, and summarise it as ieds_gym.simulate.
+"""Run a baseline controller on a scenario, closed loop, and summarise it as ieds_gym.analysis.simulate.
 
 Three paths, all with the environment's timing and start (the drive pre-rolls with zero
 compensation for ``scenario.settle`` from its equilibrium, then the controller starts with fresh
@@ -14,7 +14,7 @@ and action, as the env passes them):
   the task's ``build_observation``, the policy's lane step), for tuning sweeps and the
   ablation; a test shows it equals the per-period path bit for bit.
 
-Each returns a :class:`ieds_gym.simulate.SimulationResult` built with ``records_to_signals``
+Each returns a :class:`ieds_gym.analysis.simulate.SimulationResult` built with ``records_to_signals``
 and ``summarize``, so the CLI writes the same outputs as for the uncompensated drive. The
 records cover the whole scenario from t = 0 (the pre-roll rows are those of the uncompensated
 drive, which they equal). The summary window starts :data:`HCC_CONVERGENCE_S` after the
@@ -34,8 +34,8 @@ from ieds_gym import tasks as T
 from ieds_gym.physics import layout as L
 from ieds_gym.physics.integrate import WORK_SHAPE, step_period
 from ieds_gym.physics.simulator import Simulator
-from ieds_gym.scenarios import Scenario
-from ieds_gym.simulate import (
+from ieds_gym.tasks.scenarios import Scenario
+from ieds_gym.analysis.simulate import (
     SimulationResult,
     records_to_signals,
     run_metadata,
@@ -270,7 +270,7 @@ def run_with_controller(scenario: Scenario, controller: str, dt: float = 10e-6, 
     """Run ``controller`` on ``scenario``; return ``(with, without)`` results.
 
     Args:
-        scenario: the scenario (``ieds_gym.scenarios``).
+        scenario: the scenario (``ieds_gym.tasks.scenarios``).
         controller: one of :data:`baselines.policies.CONTROLLER_NAMES`.
         dt: integration step [s].
         seed: env seed (the scenarios used here are deterministic; kept for the env path).
@@ -279,7 +279,7 @@ def run_with_controller(scenario: Scenario, controller: str, dt: float = 10e-6, 
             ``"simulator"`` or ``"fast"``.
 
     Returns:
-        ``(result_with, result_without)``; "without" is :func:`ieds_gym.simulate.run_scenario`.
+        ``(result_with, result_without)``; "without" is :func:`ieds_gym.analysis.simulate.run_scenario`.
     """
     config = get_config(controller)
     params = scenario.params()

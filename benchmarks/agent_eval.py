@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 import ieds_gym  # noqa: F401  (registers the ids)
-from ieds_gym import metrics
+from ieds_gym.analysis import metrics
 from ieds_gym.envs import max_episode_steps
 from ieds_gym.physics import layout as L
 

@@ -40,7 +40,7 @@ from agents.config import config_path, load_config  # noqa: E402
 from agents.policy_io import load_policy  # noqa: E402
 from agents.train import train  # noqa: E402
 from agents.wrappers import ResidualPolicy  # noqa: E402
-from ieds_gym.scenarios import operating_point  # noqa: E402
+from ieds_gym.tasks.scenarios import operating_point  # noqa: E402
 
 ENV_ID = "ieds_gym/TorqueRipple-v0"
 VARIANTS = {"harmonic": None, "dq": "dq", "residual": "residual"}

@@ -16,7 +16,7 @@ CONTROLLERS = ("none", "qpmr", "ffhc", "qpmr_ffhc", "qpmr_ffhc_tuned", "speed_re
 
 
 def _build_scenario(args: argparse.Namespace):
-    from . import scenarios as S
+    from .tasks import scenarios as S
 
     kw = {}
     if args.duration is not None:
@@ -36,7 +36,7 @@ def _build_scenario(args: argparse.Namespace):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .simulate import format_table, paper_comparison, run_scenario, save_run
+    from .analysis.simulate import format_table, paper_comparison, run_scenario, save_run
 
     sc = _build_scenario(args)
     if args.controller != "none":
@@ -48,7 +48,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         result, before = run_scenario(sc, dt=args.dt, progress=not args.quiet), None
     out = save_run(result, args.out, figures=not args.no_figures)
     if before is not None and not args.no_figures:
-        from .plots import plot_run
+        from .analysis.plots import plot_run
 
         comp_dir = out / "before_after"
         comp_dir.mkdir(exist_ok=True)

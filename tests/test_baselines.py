@@ -22,8 +22,8 @@ from baselines.run import (
 )
 from ieds_gym import tasks as T
 from ieds_gym.physics import layout as L
-from ieds_gym.scenarios import condition1, condition2, sensor_offset
-from ieds_gym.simulate import run_scenario, summarize
+from ieds_gym.tasks.scenarios import condition1, condition2, sensor_offset
+from ieds_gym.analysis.simulate import run_scenario, summarize
 
 # ------------------------------------------------------------------- policy contract ---
 
@@ -152,7 +152,7 @@ def test_run_with_controller_returns_with_and_without(tmp_path):
     assert set(w.signals) == set(wo.signals)
     assert len(w.signals["t"]) == len(wo.signals["t"]) == 7000
     np.testing.assert_array_equal(w.signals["Te"][:2000], wo.signals["Te"][:2000])  # pre-roll
-    from ieds_gym.simulate import save_run
+    from ieds_gym.analysis.simulate import save_run
 
     save_run(w, tmp_path, figures=False)
     assert (tmp_path / "summary.json").exists()

@@ -19,7 +19,7 @@ from ieds_gym.envs import _kernels as K
 from ieds_gym.physics import layout as L
 from ieds_gym.physics.params import ParameterError
 from ieds_gym.physics.simulator import Simulator
-from ieds_gym.scenarios import condition1, condition2
+from ieds_gym.tasks.scenarios import condition1, condition2
 
 IDS = list(ieds_gym.ENV_IDS)
 ZERO = np.zeros(2, np.float32)

@@ -52,7 +52,7 @@ def test_ieds_gym_never_imports_agents_or_baselines(path):
         assert mod.split(".")[0] not in {"agents", "baselines"}, f"{path} imports {mod}"
 
 
-@pytest.mark.parametrize("path", files("ieds_gym/envs") + [ROOT / "ieds_gym/tasks.py"],
+@pytest.mark.parametrize("path", files("ieds_gym/envs") + files("ieds_gym/tasks"),
                          ids=lambda p: p.name)
 def test_envs_and_tasks_do_not_import_the_benchmark(path):
     for mod in imports(path):

@@ -19,7 +19,7 @@ from ieds_gym.benchmark.suite import (
     get_entries,
 )
 from ieds_gym.cli import main, user_policy
-from ieds_gym.scenarios import condition1, condition2
+from ieds_gym.tasks.scenarios import condition1, condition2
 
 
 class PFeedback:

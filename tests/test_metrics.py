@@ -1,4 +1,4 @@
-"""Closed-form tests for ieds_gym.metrics."""
+"""Closed-form tests for ieds_gym.analysis.metrics."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ieds_gym import metrics as m
+from ieds_gym.analysis import metrics as m
 
 TWO_PI = 2.0 * np.pi
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import metrics
+from ..analysis import metrics
 from ..physics import layout as L
 from .suite import SuiteEntry
 

@@ -200,7 +200,7 @@ def plot_spectra(traces: dict[str, tuple[np.ndarray, np.ndarray]], entry: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .. import metrics
+    from ..analysis import metrics
 
     if "none" not in traces:
         return

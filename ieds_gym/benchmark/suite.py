@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..scenarios import (
+from ..tasks.scenarios import (
     Randomization,
     Scenario,
     condition1,

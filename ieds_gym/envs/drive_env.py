@@ -23,7 +23,7 @@ from ..physics import layout as L
 from ..physics.integrate import WORK_SHAPE
 from ..physics.params import IEDSParams, ParameterError, get_preset
 from ..physics.simulator import DivergenceError, Simulator, check_operating_point
-from ..scenarios import (
+from ..tasks.scenarios import (
     RANDOM_SPEED_RPM,
     RANDOM_TORQUE_NM,
     SCENARIOS,

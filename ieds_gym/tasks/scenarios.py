@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .physics import layout as L
-from .physics.params import IEDSParams, ParameterError, get_preset
+from ..physics import layout as L
+from ..physics.params import IEDSParams, ParameterError, get_preset
 
 # Torsional DOF where a load change can act. Condition 2's shock acts at the differential:
 # there the wheel-end load enters the reducer and the motor sees it through the stiff gears

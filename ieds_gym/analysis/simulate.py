@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, metrics
-from .physics import layout as L
-from .physics.simulator import DivergenceError, Simulator
-from .scenarios import Scenario
+from .. import __version__
+from . import metrics
+from ..physics import layout as L
+from ..physics.simulator import DivergenceError, Simulator
+from ..tasks.scenarios import Scenario
 
 PAPER_FIGURES_NOTE = ("paper: Cui et al. 2025, Sec. 3.2.1, 4.2.1 and Table 8; mean mesh forces "
                       "in the paper follow its eq. 18-19, which inflate them (MODEL_NOTES s.2)")

@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from .physics import layout as L
+from ..physics import layout as L
 
 __all__ = [
     "ACTION_EFFORT_WEIGHT",
