@@ -85,7 +85,7 @@ def builtin_policies(include_agents: bool = True) -> list:
     """The leaderboard's policies: none, the classical baselines, the shipped agents."""
     from functools import partial
 
-    from .benchmark.evaluator import PolicySpec, ZeroPolicy
+    from .evaluation.evaluator import PolicySpec, ZeroPolicy
 
     specs = [PolicySpec("none", ZeroPolicy, kind="reference", source="no compensation")]
     from baselines.policies import CONTROLLER_NAMES, make_policy  # lazy: baselines on top
@@ -109,7 +109,7 @@ def shipped_agents(make_base) -> list:
     from agents.policy_io import load_policy
     from agents.wrappers import ResidualPolicy
 
-    from .benchmark.evaluator import PolicySpec
+    from .evaluation.evaluator import PolicySpec
 
     out = []
     root = Path(agents.__file__).resolve().parent / "models"
@@ -134,7 +134,7 @@ def user_policy(ref: str):
     import importlib
     from pathlib import Path
 
-    from .benchmark.evaluator import PolicyError, PolicySpec
+    from .evaluation.evaluator import PolicyError, PolicySpec
 
     path = Path(ref)
     if path.exists():
@@ -170,7 +170,7 @@ def user_policy(ref: str):
 
 
 def _select_policies(names: list[str] | None, users: list[str] | None) -> list:
-    from .benchmark.evaluator import PolicyError
+    from .evaluation.evaluator import PolicyError
 
     specs = builtin_policies()
     if names:
@@ -187,8 +187,8 @@ def _select_policies(names: list[str] | None, users: list[str] | None) -> list:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from .benchmark.report import run_leaderboard
-    from .benchmark.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
+    from .evaluation.report import run_leaderboard
+    from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
 
     seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
     entries = get_entries(args.scenarios, quick=args.quick)
@@ -207,9 +207,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from .benchmark.evaluator import add_paired_metrics, evaluate
-    from .benchmark.stats import mean_ci
-    from .benchmark.suite import EVAL_SEEDS, get_entries
+    from .evaluation.evaluator import add_paired_metrics, evaluate
+    from .evaluation.stats import mean_ci
+    from .evaluation.suite import EVAL_SEEDS, get_entries
 
     specs = {s.name: s for s in builtin_policies()}
     spec = specs.get(args.policy) or user_policy(args.policy)

@@ -1,5 +1,5 @@
 """The import direction of STYLE.md, checked on the source (ast): physics -> tasks/scenarios
--> envs -> benchmark; agents/ and baselines/ on top and never importing each other; the CLI is
+-> envs -> evaluation; agents/ and baselines/ on top and never importing each other; the CLI is
 the one ieds_gym module that may reach up (lazily)."""
 
 from __future__ import annotations
@@ -54,9 +54,9 @@ def test_ieds_gym_never_imports_agents_or_baselines(path):
 
 @pytest.mark.parametrize("path", files("ieds_gym/envs") + files("ieds_gym/tasks"),
                          ids=lambda p: p.name)
-def test_envs_and_tasks_do_not_import_the_benchmark(path):
+def test_envs_and_tasks_do_not_import_the_evaluation_layer(path):
     for mod in imports(path):
-        assert not mod.startswith("ieds_gym.benchmark"), f"{path} imports {mod}"
+        assert not mod.startswith("ieds_gym.evaluation"), f"{path} imports {mod}"
 
 
 @pytest.mark.parametrize("folder, other", [("agents", "baselines"), ("baselines", "agents")])

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from ieds_gym.benchmark.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
-from ieds_gym.benchmark.report import run_leaderboard
-from ieds_gym.benchmark.suite import (
+from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
+from ieds_gym.evaluation.report import run_leaderboard
+from ieds_gym.evaluation.suite import (
     EVAL_SEEDS,
     NUISANCE,
     TRAINING_EVAL_SEED_RANGE,

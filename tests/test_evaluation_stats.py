@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from ieds_gym.benchmark.stats import iqm, mean_ci, normalized_score
+from ieds_gym.evaluation.stats import iqm, mean_ci, normalized_score
 
 
 def test_mean_ci_contains_mean_and_is_reproducible():
