@@ -28,9 +28,8 @@ All per-lane data lives in a few flat arrays so that one step is one call with f
 * ``obs`` (N_OBS,) float32, the observation, overwritten only with finite values;
 * ``out`` (N_OUT,) float64, the step's reward, terms, status and bookkeeping (Q_*).
 
-Caching: numba's on-disk cache (``cache=True``) is keyed on this file only; it does not see
-edits to the kernels called from here (:mod:`ieds_gym.tasks`, :mod:`ieds_gym.physics`). After
-changing those, delete ``ieds_gym/envs/__pycache__/_kernels.*.nb?`` (or touch this file).
+The offsets of ``s``, ``k`` and ``out`` are declared layouts (``LANE``, ``CONST``, ``OUT``, see
+:class:`ieds_gym.physics.layout.Layout`): ``LANE.view(s)["sums"]`` is ``s[S_SUM:S_SUM + 10]``.
 """
 
 from __future__ import annotations
@@ -54,42 +53,51 @@ from ..tasks import (
 )
 
 # ----------------------------------------------------------------------- lane state (S) ---
-S_X = 0
-S_C = S_X + L.N_STATE
-S_SUM = S_C + L.N_CTRL  # 10 running sums: Te, then the 9 bearing forces
-S_IDX = S_SUM + 10  # next write position in the circular buffers
-S_CNT = S_IDX + 1  # samples in the buffers (<= W)
-S_W = S_CNT + 1  # window: samples in one electrical period
-S_SEG = S_W + 1  # current ext segment
-S_NSEG = S_SEG + 1  # segments in use
-S_PREV_D = S_NSEG + 1  # observed previous action, -1..1 (dq: the clipped action; harmonic:
-S_PREV_Q = S_PREV_D + 1  # the last period's synthesised voltage / max_voltage)
-S_STATUS = S_PREV_Q + 1  # layout.ST_* of the last period run
-S_DEV = S_STATUS + 1  # scratch: 9 bearing-force deviations
-S_COEF = S_DEV + 9  # harmonic mode: the clipped coefficients of the last step (12)
-N_LANE = S_COEF + N_HARMONIC_ACTION
+LANE = L.Layout("lane")
+S_X = LANE.add("x", "SI", "physics state (layout.STATE)", L.N_STATE)
+S_C = LANE.add("c", "SI", "controller state (layout.CTRL)", L.N_CTRL)
+S_SUM = LANE.add("sums", "N·m, N", "10 running sums: Te, then the 9 bearing forces", 10)
+S_IDX = LANE.add("idx", "-", "next write position in the circular buffers", kind="i")
+S_CNT = LANE.add("count", "-", "samples in the buffers (<= W)", kind="i")
+S_W = LANE.add("window", "-", "window: samples in one electrical period", kind="i")
+S_SEG = LANE.add("seg", "-", "current ext segment", kind="i")
+S_NSEG = LANE.add("n_seg", "-", "segments in use", kind="i")
+# observed previous action, -1..1 (dq: the clipped action; harmonic: the last period's
+# synthesised voltage / max_voltage)
+S_PREV_D = LANE.add("prev_d", "-", "observed previous action, d")
+S_PREV_Q = LANE.add("prev_q", "-", "observed previous action, q")
+S_STATUS = LANE.add("status", "-", "layout.ST_* of the last period run", kind="i")
+S_DEV = LANE.add("dev", "N", "scratch: 9 bearing-force deviations", 9)
+S_COEF = LANE.add("coef", "-", "harmonic mode: the clipped coefficients of the last step",
+                  N_HARMONIC_ACTION)
+N_LANE = LANE.size
 
 # --------------------------------------------------------------------- action modes ---
 MODE_DQ = 0  # tasks.ACTION_MODES[0]: a = (a_d, a_q)
 MODE_HARMONIC = 1  # tasks.ACTION_MODES[1]: a = 12 Fourier coefficients
 
 # ------------------------------------------------------------------- lane constants (K) ---
-K_P = 0
-K_VMAX = L.N_PARAMS  # max_voltage, V
-K_W_TR = K_VMAX + 1  # reward weights, in tasks.REWARD_TERMS order
-K_W_BF = K_W_TR + 1
-K_W_AE = K_W_BF + 1
-K_W_FAIL = K_W_AE + 1
-K_BFW = K_W_FAIL + 1  # 9 bearing-channel weights
-N_CONST = K_BFW + 9
+CONST = L.Layout("lane constants")
+K_P = CONST.add("p", "SI", "lowered parameters (layout.PARAMS)", sub=L.PARAMS)
+K_VMAX = CONST.add("max_voltage", "V", "action scale")
+K_W_TR = CONST.add("w_torque_ripple", "-", "reward weights, in tasks.REWARD_TERMS order")
+K_W_BF = CONST.add("w_bearing_force", "-", "")
+K_W_AE = CONST.add("w_action_effort", "-", "")
+K_W_FAIL = CONST.add("w_failure", "-", "")
+K_BFW = CONST.add("bearing_weights", "-", "9 bearing-channel weights", 9)
+N_CONST = CONST.size
 
 # ------------------------------------------------------------------------- outputs (Q) ---
-Q_REWARD = 0
-Q_TR, Q_BF, Q_AE, Q_FAIL = 1, 2, 3, 4  # reward terms, tasks.REWARD_TERMS order
-Q_STATUS = 5
-Q_NDONE = 6  # control periods run
-Q_LAST = 7  # row of rec holding the last period run
-N_OUT = 8
+OUT = L.Layout("step outputs")
+Q_REWARD = OUT.add("reward", "-", "the step's reward")
+Q_TR = OUT.add("torque_ripple", "-", "reward terms, tasks.REWARD_TERMS order")
+Q_BF = OUT.add("bearing_force", "-", "")
+Q_AE = OUT.add("action_effort", "-", "")
+Q_FAIL = OUT.add("failure", "-", "")
+Q_STATUS = OUT.add("status", "-", "layout.ST_*", kind="i")
+Q_NDONE = OUT.add("n_done", "-", "control periods run", kind="i")
+Q_LAST = OUT.add("last", "-", "row of rec holding the last period run", kind="i")
+N_OUT = OUT.size
 
 N_CH = 10  # moving-mean channels: Te and the 9 bearing forces
 SEG_COLS = 1 + L.N_EXT

@@ -121,7 +121,7 @@ def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
     control_update(x, c, p, comp_d, comp_q)
     ts = p[L.P_TS]
     dt = p[L.P_DT]
-    n_sub = int(round(ts / dt))
+    n_sub = int(p[L.P_NSUB])  # validated T_s / dt, set once by IEDSParams.lower
     rec[L.R_ID] = x[L.X_ID]
     rec[L.R_IQ] = x[L.X_IQ]
     aux0 = work[_W_AUX0, :L.N_AUX]

@@ -1,53 +1,145 @@
-"""Index layout of the flat arrays shared by the kernels: parameters, state, controller, records.
+"""Layouts of the flat float64 arrays shared by the kernels: state, controller, parameters,
+records and auxiliaries.
 
-One source of truth for names, units and positions. Module-level integer constants are
-compile-time constants inside numba kernels.
+Each layout is one declared list of slots (name, size, unit, description); offsets are
+allocated in declaration order, so adding a slot is one line here and nothing else moves by
+hand. The kernels keep flat contiguous arrays (cheap to batch, like MuJoCo's ``mjData``) and
+index them through the module-level integer constants below (``X_ID``, ``P_RS``, ``R_TE``,
+...), which numba freezes as compile-time constants. Python code reads the same arrays through
+named views instead of raw column slices::
+
+    RECORD.view(rec)["F_bearing"]   # (n, 9) bearing forces, N, a view into rec
+    PARAMS.view(p)["mesh1"]["k_mean"]
+
+Integer quantities (pole pairs, teeth, counters, status) are stored as float64, exactly
+representable up to 2**53; their slots are declared with ``kind="i"`` so that the views and
+the docs show them as integers.
 """
 
 from __future__ import annotations
 
-# ---------------------------------------------------------------- continuous state (36) ---
-# Electrical (2), torsional angles (8) and speeds (8), planar displacements (9) and velocities (9).
-X_ID, X_IQ = 0, 1
-X_TH0 = 2  # theta_m, theta_1, theta_2, theta_3, theta_4, theta_w1, theta_w2, theta_v
-X_OM0 = 10  # their angular velocities
-X_U0 = 18  # x1 y1 z1 x2 y2 z2 x3 y3 z3 (shaft centroid displacements)
-X_V0 = 27  # their velocities
-N_STATE = 36
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Slot:
+    """One declared slot of a layout: ``size`` consecutive float64 entries from ``offset``."""
+
+    name: str
+    offset: int
+    size: int
+    unit: str
+    doc: str
+    kind: str  # "f" (real) or "i" (an integer stored as float64)
+    sub: Layout | None = None  # a nested block (the mesh block inside the parameters)
+
+
+class Layout:
+    """An ordered list of slots over one flat float64 vector; offsets are allocated on ``add``."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.slots: list[Slot] = []
+        self.size = 0
+
+    def add(self, name: str, unit: str, doc: str = "", size: int = 1, kind: str = "f",
+            sub: Layout | None = None) -> int:
+        """Declare the next slot and return its offset."""
+        if sub is not None:
+            size = sub.size
+        if any(s.name == name for s in self.slots):
+            raise ValueError(f"layout {self.name}: slot {name!r} declared twice")
+        if size < 1 or kind not in ("f", "i"):
+            raise ValueError(f"layout {self.name}: slot {name!r}: size {size} must be >= 1 and "
+                             f"kind {kind!r} one of 'f', 'i'")
+        off = self.size
+        self.slots.append(Slot(name, off, size, unit, doc, kind, sub))
+        self.size += size
+        return off
+
+    def slot(self, name: str) -> Slot:
+        for s in self.slots:
+            if s.name == name:
+                return s
+        raise KeyError(f"layout {self.name} has no slot {name!r}; slots: "
+                       f"{[s.name for s in self.slots]}")
+
+    @property
+    def dtype(self) -> np.dtype:
+        """numpy structured dtype over the same memory (itemsize = 8 x size)."""
+        fields = []
+        for s in self.slots:
+            if s.sub is not None:
+                fields.append((s.name, s.sub.dtype))
+            elif s.size == 1:
+                fields.append((s.name, np.float64))
+            else:
+                fields.append((s.name, np.float64, (s.size,)))
+        return np.dtype(fields)
+
+    def view(self, a: np.ndarray) -> np.ndarray:
+        """Named view of ``a`` (..., size) float64, C-contiguous in its last axis: a structured
+        array of shape ``a.shape[:-1]`` sharing a's memory (writes go through)."""
+        if a.dtype != np.float64 or a.shape[-1] != self.size or a.strides[-1] != 8:
+            raise ValueError(f"layout {self.name}: need a float64 array with a contiguous last "
+                             f"axis of {self.size}, got dtype {a.dtype}, shape {a.shape}")
+        return a.view(self.dtype)[..., 0]
+
+    def names(self) -> list[str]:
+        """One name per float64 entry (``theta[3]`` for entry 3 of slot ``theta``)."""
+        out = []
+        for s in self.slots:
+            if s.sub is not None:
+                out += [f"{s.name}.{n}" for n in s.sub.names()]
+            elif s.size == 1:
+                out.append(s.name)
+            else:
+                out += [f"{s.name}[{i}]" for i in range(s.size)]
+        return out
+
+    def table(self) -> list[tuple[int, str, int, str, str]]:
+        """(offset, name, size, unit, description) per slot, for docs."""
+        return [(s.offset, s.name, s.size, s.unit, s.doc) for s in self.slots]
+
+
+# ---------------------------------------------------------------- continuous state (X) ---
 TORSIONAL_NAMES = ("m", "1", "2", "3", "4", "w1", "w2", "v")
 PLANAR_NAMES = ("x1", "y1", "z1", "x2", "y2", "z2", "x3", "y3", "z3")
-STATE_NAMES = (
-    ("i_d", "A"), ("i_q", "A"),
-    *[(f"theta_{n}", "rad") for n in TORSIONAL_NAMES],
-    *[(f"omega_{n}", "rad/s") for n in TORSIONAL_NAMES],
-    *[(f"u_{n}", "m") for n in PLANAR_NAMES],
-    *[(f"v_{n}", "m/s") for n in PLANAR_NAMES],
-)
+STATE = Layout("state")
+X_ID = STATE.add("i_d", "A", "d-axis stator current")
+X_IQ = STATE.add("i_q", "A", "q-axis stator current")
+X_TH0 = STATE.add("theta", "rad", f"torsional angles {TORSIONAL_NAMES}", 8)
+X_OM0 = STATE.add("omega", "rad/s", "their angular velocities", 8)
+X_U0 = STATE.add("u", "m", f"shaft centroid displacements {PLANAR_NAMES}", 9)
+X_V0 = STATE.add("v", "m/s", "their velocities", 9)
+N_STATE = STATE.size
 
 # ------------------------------------------------------------- discrete controller (C) ---
-C_INT_W = 0  # speed PI integrator, N·m
-C_INT_D = 1  # d current PI integrator, V
-C_INT_Q = 2  # q current PI integrator, V
-C_CMD_A = 3  # alpha-beta voltage command computed last period (applied this period), V
-C_CMD_B = 4
-C_UA = 5  # alpha-beta voltage applied to the motor over the current period, V
-C_UB = 6
-C_WREF = 7  # speed reference, rad/s (mechanical)
-C_T = 8  # time at the start of the current period, s
-C_ID_M = 9  # latest sample (taken at the end of each period): offset-corrupted d-q currents, A
-C_IQ_M = 10
-C_ID_REF = 11  # current references, A
-C_IQ_REF = 12
-C_TH_E = 13  # sampled rotor electrical angle, rad
-C_W_M = 14  # sampled mechanical speed, rad/s
-C_VD = 15  # d-q voltage command (after limit), V
-C_VQ = 16
-C_COMP_D = 17  # harmonic compensation voltage applied (input), V
-C_COMP_Q = 18
-C_SAT = 19  # 1.0 when the voltage limit was active this period
-C_K = 20  # index of the current control period (time = C_K * T_s)
-C_TE_EST = 21  # torque estimated from the sampled currents, N·m
-N_CTRL = 22
+CTRL = Layout("controller")
+C_INT_W = CTRL.add("int_w", "N·m", "speed PI integrator")
+C_INT_D = CTRL.add("int_d", "V", "d current PI integrator")
+C_INT_Q = CTRL.add("int_q", "V", "q current PI integrator")
+C_CMD_A = CTRL.add("cmd_a", "V", "alpha voltage command computed last period (applied this one)")
+C_CMD_B = CTRL.add("cmd_b", "V", "beta voltage command computed last period")
+C_UA = CTRL.add("u_a", "V", "alpha voltage commanded over the current period")
+C_UB = CTRL.add("u_b", "V", "beta voltage commanded over the current period")
+C_WREF = CTRL.add("w_ref", "rad/s", "speed reference (mechanical)")
+C_ID_M = CTRL.add("i_d_meas", "A", "latest sample (end of each period): sensed d current")
+C_IQ_M = CTRL.add("i_q_meas", "A", "latest sample: sensed q current")
+C_ID_REF = CTRL.add("i_d_ref", "A", "d current reference")
+C_IQ_REF = CTRL.add("i_q_ref", "A", "q current reference")
+C_TH_E = CTRL.add("theta_e", "rad", "sampled rotor electrical angle")
+C_W_M = CTRL.add("omega_m", "rad/s", "sampled mechanical speed")
+C_VD = CTRL.add("v_d", "V", "d voltage command (after the limit)")
+C_VQ = CTRL.add("v_q", "V", "q voltage command (after the limit)")
+C_COMP_D = CTRL.add("comp_d", "V", "harmonic compensation voltage applied (input), d")
+C_COMP_Q = CTRL.add("comp_q", "V", "harmonic compensation voltage applied (input), q")
+C_SAT = CTRL.add("sat", "-", "1 when the voltage limit was active this period", kind="i")
+C_K = CTRL.add("k", "-", "index of the current control period (time = k T_s)", kind="i")
+C_TE_EST = CTRL.add("Te_est", "N·m", "torque estimated from the sampled currents")
+N_CTRL = CTRL.size
 
 # Status codes returned by the kernels
 ST_OK, ST_NONFINITE, ST_OVERCURRENT, ST_MESH = 0, 1, 2, 3
@@ -58,70 +150,111 @@ STATUS_TEXT = {ST_OK: "ok", ST_NONFINITE: "state became non-finite",
 # -------------------------------------------------------------- external inputs (E) ---
 # External torques held over a control period, N·m, on each torsional DOF, positive in the
 # DOF's driven direction (a load is negative).
-N_EXT = 8
+N_EXT = len(TORSIONAL_NAMES)
 
 # --------------------------------------------------------------- per-period record (R) ---
-R_T = 0
-R_TE = 1  # true electromagnetic torque, eq. 6 on the true currents, N·m
-R_ID, R_IQ = 2, 3  # true currents, A
-R_ID_M, R_IQ_M = 4, 5  # sampled currents, A
-R_SPEED = 6  # motor speed, rad/s
-R_FM1, R_FM2 = 7, 8  # dynamic mesh forces (normal, along the line of action), N
-R_FB0 = 9  # bearing forces k u + c v, shafts 1-3 x (x, y, z), N (9 entries)
-R_ACC0 = 18  # angular accelerations m, 1, 2, 3, 4, rad/s^2 (5 entries)
-R_VD, R_VQ = 23, 24  # d-q voltage command incl. compensation, V
-R_COMP_D, R_COMP_Q = 25, 26  # compensation voltage, V
-R_CONTACT_LOSS = 27  # substeps of this period with a mesh inside its backlash (count)
-R_TH_E = 28  # electrical angle, rad
-R_ID_REF, R_IQ_REF = 29, 30
-R_TE_EST = 31  # torque estimated from sampled currents, N·m
-N_REC = 32
+# Signals at the period start t_k = k T_s (except the counts, over the period).
+RECORD = Layout("record")
+R_T = RECORD.add("t", "s", "time of the period start")
+R_TE = RECORD.add("Te", "N·m", "true electromagnetic torque, eq. 6 on the true currents")
+R_ID = RECORD.add("i_d", "A", "true d current")
+R_IQ = RECORD.add("i_q", "A", "true q current")
+R_ID_M = RECORD.add("i_d_meas", "A", "sampled d current")
+R_IQ_M = RECORD.add("i_q_meas", "A", "sampled q current")
+R_SPEED = RECORD.add("speed", "rad/s", "sampled motor speed")
+R_FM1 = RECORD.add("F_mesh1", "N", "dynamic mesh force stage 1 (normal, line of action)")
+R_FM2 = RECORD.add("F_mesh2", "N", "dynamic mesh force stage 2")
+R_FB0 = RECORD.add("F_bearing", "N", "bearing forces k u + c v, shafts 1-3 x (x, y, z)", 9)
+R_ACC0 = RECORD.add("acc", "rad/s²", "angular accelerations of m, 1, 2, 3, 4", 5)
+R_VD = RECORD.add("v_d", "V", "d voltage command incl. compensation")
+R_VQ = RECORD.add("v_q", "V", "q voltage command incl. compensation")
+R_COMP_D = RECORD.add("comp_d", "V", "compensation voltage, d")
+R_COMP_Q = RECORD.add("comp_q", "V", "compensation voltage, q")
+R_CONTACT_LOSS = RECORD.add("contact_loss", "-", "sub-steps of this period with a mesh inside "
+                            "its backlash", kind="i")
+R_TH_E = RECORD.add("theta_e", "rad", "sampled electrical angle")
+R_ID_REF = RECORD.add("i_d_ref", "A", "d current reference")
+R_IQ_REF = RECORD.add("i_q_ref", "A", "q current reference")
+R_TE_EST = RECORD.add("Te_est", "N·m", "torque estimated from sampled currents")
+N_REC = RECORD.size
 
 # ------------------------------------------------------------------- auxiliary (A) ---
 # Written by the right-hand side at every evaluation.
-A_TE, A_FM1, A_FM2 = 0, 1, 2
-A_FB0 = 3  # 9 bearing forces
-A_DELTA1, A_DELTA2 = 12, 13  # mesh deflections, m
-N_AUX = 14
+AUX = Layout("aux")
+A_TE = AUX.add("Te", "N·m", "electromagnetic torque")
+A_FM1 = AUX.add("F_mesh1", "N", "mesh force stage 1")
+A_FM2 = AUX.add("F_mesh2", "N", "mesh force stage 2")
+A_FB0 = AUX.add("F_bearing", "N", "bearing forces", 9)
+A_DELTA1 = AUX.add("delta1", "m", "mesh deflection stage 1")
+A_DELTA2 = AUX.add("delta2", "m", "mesh deflection stage 2")
+N_AUX = AUX.size
+
+# ------------------------------------------------------------- one gear mesh (M) ---
+MESH = Layout("mesh")
+M_RBP = MESH.add("r_bp", "m", "driving-gear base radius x cos(beta_b)")
+M_RBG = MESH.add("r_bg", "m", "driven-gear base radius x cos(beta_b)")
+M_Z = MESH.add("z_p", "-", "driving-gear teeth", kind="i")
+M_KM = MESH.add("k_mean", "N/m", "mean mesh stiffness")
+M_S = MESH.add("S", "-", "stiffness ratio")
+M_CCOEF = MESH.add("c_coef", "sqrt(kg)", "2 zeta sqrt(m_e)")
+M_EA = MESH.add("e_a", "m", "transmission-error amplitude")
+M_CPHI = MESH.add("cos_phi", "-", "cos of the stiffness phase")
+M_SPHI = MESH.add("sin_phi", "-", "sin of the stiffness phase")
+M_B = MESH.add("b", "m", "half backlash")
+M_NX = MESH.add("n_x", "-", "line-of-action direction (force on the driven gear), x")
+M_NY = MESH.add("n_y", "-", "line-of-action direction, y")
+M_NZ = MESH.add("n_z", "-", "line-of-action direction, z")
+M_CPHI0 = MESH.add("cos_phi0", "-", "cos of the TE phase")
+M_SPHI0 = MESH.add("sin_phi0", "-", "sin of the TE phase")
+MESH_BLOCK = MESH.size
 
 # ---------------------------------------------------------------------- params (P) ---
-P_POLE_PAIRS = 0
-P_RS, P_LD, P_LQ, P_PSI = 1, 2, 3, 4
-P_UDC = 5
-P_DU = 6  # dead-time + device error amplitude, V
-P_ITH = 7
-P_DCA, P_DCB, P_DCC = 8, 9, 10
-P_OFFA, P_OFFB = 11, 12
-P_KPD, P_KPQ, P_KID, P_KIQ = 13, 14, 15, 16
-P_KPW, P_KIW = 17, 18
-P_KT = 19
-P_TMAX = 20
-P_TS = 21
-P_DT = 22
-P_DELAY_COMP = 23
-P_J0 = 24  # 8 inertias
-P_K1, P_K2, P_KS, P_KW = 32, 33, 34, 35
-P_C1, P_C2, P_CS, P_CW = 36, 37, 38, 39
-P_M0 = 40  # 3 shaft masses
-P_KB0 = 43  # 3 bearing stiffnesses
-P_CB0 = 46  # 3 bearing dampings
-P_MESH1 = 49
-P_MESH2 = 64
-# Offsets inside a mesh block
-M_RBP, M_RBG = 0, 1  # base radius x cos(beta_b), m
-M_Z = 2  # driving-gear teeth
-M_KM = 3  # mean stiffness, N/m
-M_S = 4  # stiffness ratio
-M_CCOEF = 5  # 2 zeta sqrt(m_e), sqrt(kg)
-M_EA = 6  # TE amplitude, m
-M_CPHI, M_SPHI = 7, 8  # cos and sin of the stiffness phase
-M_B = 9  # half backlash, m
-M_NX, M_NY, M_NZ = 10, 11, 12  # line-of-action direction (force on the driven gear)
-M_CPHI0, M_SPHI0 = 13, 14  # cos and sin of the TE phase
-MESH_BLOCK = 15
-P_IABORT = 79  # current magnitude that counts as physical failure, A
-N_PARAMS = 80
+PARAMS = Layout("params")
+P_POLE_PAIRS = PARAMS.add("pole_pairs", "-", "pole pairs", kind="i")
+P_RS = PARAMS.add("R_s", "ohm", "stator resistance")
+P_LD = PARAMS.add("L_d", "H", "d inductance")
+P_LQ = PARAMS.add("L_q", "H", "q inductance")
+P_PSI = PARAMS.add("psi_f", "Wb", "PM flux linkage")
+P_UDC = PARAMS.add("U_dc", "V", "DC-link voltage")
+P_DU = PARAMS.add("du", "V", "dead-time + device error amplitude per phase")
+P_ITH = PARAMS.add("i_th", "A", "current scale of the smoothed sign(i)")
+P_DCA = PARAMS.add("dc_a", "V", "DC error of leg A")
+P_DCB = PARAMS.add("dc_b", "V", "DC error of leg B")
+P_DCC = PARAMS.add("dc_c", "V", "DC error of leg C")
+P_OFFA = PARAMS.add("off_a", "A", "current-sensor offset, phase A")
+P_OFFB = PARAMS.add("off_b", "A", "current-sensor offset, phase B")
+P_KPD = PARAMS.add("kp_d", "V/A", "d current PI proportional gain")
+P_KPQ = PARAMS.add("kp_q", "V/A", "q current PI proportional gain")
+P_KID = PARAMS.add("ki_d", "V/(A·s)", "d current PI integral gain")
+P_KIQ = PARAMS.add("ki_q", "V/(A·s)", "q current PI integral gain")
+P_KPW = PARAMS.add("kp_w", "N·m·s/rad", "speed PI proportional gain")
+P_KIW = PARAMS.add("ki_w", "N·m/rad", "speed PI integral gain")
+P_KT = PARAMS.add("K_t", "N·m/A", "torque constant (i_d = 0)")
+P_TMAX = PARAMS.add("T_max", "N·m", "torque-reference limit (peak torque)")
+P_TS = PARAMS.add("T_s", "s", "control period")
+P_DT = PARAMS.add("dt", "s", "integration step of the mechanics")
+P_DELAY_COMP = PARAMS.add("delay_comp", "periods", "delay-compensation angle")
+P_J0 = PARAMS.add("J", "kg·m²", f"inertias of {TORSIONAL_NAMES}", 8)
+P_K1 = PARAMS.add("k_1", "N·m/rad", "input-shaft stiffness")
+P_K2 = PARAMS.add("k_2", "N·m/rad", "intermediate-shaft stiffness")
+P_KS = PARAMS.add("k_s", "N·m/rad", "half-shaft stiffness")
+P_KW = PARAMS.add("k_w", "N·m/rad", "wheel stiffness")
+P_C1 = PARAMS.add("c_1", "N·m·s/rad", "input-shaft damping")
+P_C2 = PARAMS.add("c_2", "N·m·s/rad", "intermediate-shaft damping")
+P_CS = PARAMS.add("c_s", "N·m·s/rad", "half-shaft damping")
+P_CW = PARAMS.add("c_w", "N·m·s/rad", "wheel damping")
+P_M0 = PARAMS.add("m_shaft", "kg", "shaft masses 1-3", 3)
+P_KB0 = PARAMS.add("k_bearing", "N/m", "bearing stiffnesses 1-3", 3)
+P_CB0 = PARAMS.add("c_bearing", "N·s/m", "bearing dampings 1-3", 3)
+P_MESH1 = PARAMS.add("mesh1", "-", "stage-1 mesh", sub=MESH)
+P_MESH2 = PARAMS.add("mesh2", "-", "stage-2 mesh", sub=MESH)
+P_IABORT = PARAMS.add("i_abort", "A", "current magnitude that counts as physical failure")
+P_NSUB = PARAMS.add("n_sub", "-", "mechanical sub-steps per control period (T_s / dt, "
+                    "validated by the simulator)", kind="i")
+N_PARAMS = PARAMS.size
 
 # Shaft and torsional DOF each gear sits on: (theta index, planar shaft index)
 MESH1_P, MESH1_G = 1, 2  # gear 1 (shaft 1) drives gear 2 (shaft 2)
 MESH2_P, MESH2_G = 3, 4  # gear 3 (shaft 2) drives gear 4 (shaft 3)
+
+LAYOUTS = (STATE, CTRL, RECORD, AUX, MESH, PARAMS)

@@ -19,7 +19,7 @@ def mesh_gradient(p: np.ndarray, base: int, ip: int, ig: int, sp: int, sg: int) 
     a = np.zeros(N_DOF)
     a[ip] = p[base + L.M_RBP]
     a[ig] = -p[base + L.M_RBG]
-    n = p[base + L.M_NX:base + L.M_NZ + 1]
+    n = p[base + L.M_NX:base + L.M_NX + 3]  # n_x, n_y, n_z (consecutive in layout.MESH)
     a[8 + 3 * sp:8 + 3 * sp + 3] += n
     a[8 + 3 * sg:8 + 3 * sg + 3] -= n
     return a
@@ -30,7 +30,8 @@ def linearized_mechanics(p: np.ndarray, stiffness_factor: float = 1.0):
 
     ``stiffness_factor = 1 + S`` gives the stiffest instant of the mesh cycle.
     """
-    M = np.diag(np.concatenate([p[L.P_J0:L.P_J0 + 8], np.repeat(p[L.P_M0:L.P_M0 + 3], 3)]))
+    v = L.PARAMS.view(p)
+    M = np.diag(np.concatenate([v["J"], np.repeat(v["m_shaft"], 3)]))
     K = np.zeros((N_DOF, N_DOF))
     C = np.zeros((N_DOF, N_DOF))
 
@@ -41,17 +42,17 @@ def linearized_mechanics(p: np.ndarray, stiffness_factor: float = 1.0):
             mat[i, j] -= v
             mat[j, i] -= v
 
-    spring(0, 1, p[L.P_K1], p[L.P_C1])
-    spring(2, 3, p[L.P_K2], p[L.P_C2])
-    spring(4, 5, p[L.P_KS], p[L.P_CS])
-    spring(4, 6, p[L.P_KS], p[L.P_CS])
-    spring(5, 7, p[L.P_KW], p[L.P_CW])
-    spring(6, 7, p[L.P_KW], p[L.P_CW])
+    spring(0, 1, v["k_1"], v["c_1"])
+    spring(2, 3, v["k_2"], v["c_2"])
+    spring(4, 5, v["k_s"], v["c_s"])
+    spring(4, 6, v["k_s"], v["c_s"])
+    spring(5, 7, v["k_w"], v["c_w"])
+    spring(6, 7, v["k_w"], v["c_w"])
     for s in range(3):
         for d in range(3):
             i = 8 + 3 * s + d
-            K[i, i] += p[L.P_KB0 + s]
-            C[i, i] += p[L.P_CB0 + s]
+            K[i, i] += v["k_bearing"][s]
+            C[i, i] += v["c_bearing"][s]
     for base, ip, ig, sp, sg in ((L.P_MESH1, L.MESH1_P, L.MESH1_G, 0, 1),
                                  (L.P_MESH2, L.MESH2_P, L.MESH2_G, 1, 2)):
         a = mesh_gradient(p, base, ip, ig, sp, sg)

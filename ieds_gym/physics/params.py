@@ -347,8 +347,12 @@ class IEDSParams:
 
         Args:
             dt: integration step, s; must divide the control period exactly.
+
+        Raises:
+            ParameterError: dt does not divide the control period, or a slot of the layout
+                was left unwritten (every slot starts as NaN).
         """
-        p = np.zeros(L.N_PARAMS)
+        p = np.full(L.N_PARAMS, np.nan)
         m, inv, s, c, d = self.motor, self.inverter, self.sensor, self.control, self.drivetrain
         p[L.P_POLE_PAIRS] = m.pole_pairs
         p[L.P_RS], p[L.P_LD], p[L.P_LQ], p[L.P_PSI] = m.R_s, m.L_d, m.L_q, m.psi_f
@@ -365,6 +369,7 @@ class IEDSParams:
         p[L.P_TMAX] = m.peak_torque
         p[L.P_TS] = c.T_s
         p[L.P_DT] = dt
+        p[L.P_NSUB] = substeps(c.T_s, dt)
         p[L.P_DELAY_COMP] = c.delay_angle_comp
         p[L.P_IABORT] = c.abort_current_factor * m.i_peak
         J = (d.J_m, d.J_1, d.J_2, d.J_3, d.J_4, d.J_w, d.J_w, d.J_v)
@@ -404,7 +409,28 @@ class IEDSParams:
             p[base + L.M_NX] = sb
             p[base + L.M_NY] = cb * math.sin(a)
             p[base + L.M_NZ] = sign_t * cb * math.cos(a)
+        unset = [L.PARAMS.names()[i] for i in np.flatnonzero(~np.isfinite(p))]
+        if unset:
+            raise ParameterError(f"lower(): parameter slots {unset} were not written (or are "
+                                 f"not finite); every slot of layout.PARAMS must be set")
         return p
+
+
+def substeps(T_s: float, dt: float) -> int:
+    """Integration sub-steps per control period, T_s / dt, checked to be a whole number.
+
+    Raises:
+        ParameterError: dt not a positive number, or not dividing T_s.
+    """
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt = {dt!r} s: must be a positive number of seconds")
+    ratio = T_s / dt
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-9 * ratio:
+        raise ParameterError(
+            f"dt = {dt!r} s does not divide the control period T_s = {T_s!r} s; allowed: T_s / n "
+            f"for integer n >= 1 (e.g. {T_s / 5:.3g}, {T_s / 10:.3g}, {T_s / 20:.3g} s)")
+    return n
 
 
 def paper_preset() -> IEDSParams:

@@ -12,12 +12,9 @@ from .control import sample_into
 from .equilibrium import equilibrium, load_torque_at_body, mean_inverter_error_dq
 from .integrate import WORK_SHAPE, run_lane
 from .linear import max_stable_dt
-from .params import IEDSParams, ParameterError
+from .params import IEDSParams, ParameterError, substeps
 
 RPM = 2.0 * math.pi / 60.0
-# Nodes where an external torque can act (torsional DOF indices)
-LOAD_NODES = {"motor": 0, "gear1": 1, "gear2": 2, "gear3": 3, "differential": 4,
-              "wheels": (5, 6), "body": 7}
 SPEED_RANGE_RPM = (50.0, None)  # upper bound: the motor's rated speed
 VOLTAGE_HEADROOM = 0.95  # steady-state voltage must leave 5 % for the current loop
 
@@ -39,15 +36,7 @@ def check_dt(params: IEDSParams, dt: float) -> int:
             stability region at peak mesh stiffness (with 10 % margin). A too-coarse step does
             not always blow up: the gears rattle through the backlash instead, so it is refused.
     """
-    ts = params.control.T_s
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ParameterError(f"dt = {dt!r} s: must be a positive number of seconds")
-    ratio = ts / dt
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > 1e-9 * ratio:
-        raise ParameterError(
-            f"dt = {dt!r} s does not divide the control period T_s = {ts!r} s; allowed: T_s / n "
-            f"for integer n >= 1 (e.g. {ts / 5:.3g}, {ts / 10:.3g}, {ts / 20:.3g} s)")
+    n = substeps(params.control.T_s, dt)
     p = params.lower(dt)
     s1 = params.stage1.stiffness_ratio
     dt_max = max_stable_dt(p, 1.0 + max(s1, params.stage2.stiffness_ratio))
