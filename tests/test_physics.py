@@ -54,8 +54,9 @@ def test_park_clarke_round_trip():
 
 
 def test_rl_circuit_step_response_closed_form():
-    """Locked rotor at theta = 0, d-axis voltage step: i_d = U/R (1 - exp(-t R / L_d))."""
-    P = IEDSParams()
+    """Locked rotor at theta = 0, d-axis voltage step: i_d = U/R (1 - exp(-t R / L_d)) (an
+    ideal inverter: no dead time, no device drop)."""
+    P = IEDSParams().with_overrides({"inverter.dead_time": 0.0, "inverter.device_drop": 0.0})
     p = P.lower(10e-6)
     x = np.zeros(L.N_STATE)
     work = np.zeros(WORK_SHAPE)
@@ -179,8 +180,8 @@ def _oracle_run(p, x0, c0, ext, n_periods, rtol=1e-11):
     return x
 
 
-def _rk4_run(P, dt, n_periods, x0, c0, ext):
-    p = P.lower(dt)
+def _rk4_run(P, dt, n_periods, x0, c0, ext, integrator="rk4"):
+    p = P.lower(dt, integrator)
     x, c = x0.copy(), c0.copy()
     rec = np.zeros((n_periods, L.N_REC))
     run_lane(x, c, p, np.zeros((n_periods, 2)), np.tile(ext, (n_periods, 1)), rec,

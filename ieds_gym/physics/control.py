@@ -14,7 +14,7 @@ import math
 from numba import njit
 
 from . import layout as L
-from .motor import SQRT3, inv_clarke, inv_park, inverter_error_ab, sample_currents, torque
+from .motor import SQRT3, inv_clarke, inv_park, sample_currents, torque
 
 
 @njit(cache=True, inline="always")
@@ -64,9 +64,10 @@ def sample_into(x, c, p) -> None:
 def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
     """Sample at the start of a control period and update the controller state ``c`` in place.
 
-    Sets the alpha-beta voltage applied over the coming period (``C_UA``, ``C_UB``): the command
-    computed one period earlier plus the inverter error for the present phase currents; then
-    computes the new command (applied from the next period on).
+    Sets the alpha-beta voltage commanded over the coming period (``C_UA``, ``C_UB``): the
+    command computed one period earlier (the inverter error adds to it continuously, from the
+    instantaneous currents, inside the integrator); then computes the new command (applied from
+    the next period on).
 
     Args:
         x: continuous state (36,).
@@ -74,7 +75,7 @@ def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
         p: parameter vector.
         comp_d, comp_q: harmonic compensation voltage added to the d and q loop outputs, V.
     """
-    th_e, w_m, s, co, ia, ib, ic, id_m, iq_m = _measure(x, p)
+    th_e, w_m, s, co, _ia, _ib, _ic, id_m, iq_m = _measure(x, p)
     w_e = p[L.P_POLE_PAIRS] * w_m
     ts = p[L.P_TS]
     iw, t_ref = _speed_pi(c, p, w_m)
@@ -96,10 +97,10 @@ def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
         c[L.C_SAT] = 0.0
         c[L.C_INT_D] += p[L.P_KID] * ts * ed
         c[L.C_INT_Q] += p[L.P_KIQ] * ts * eq
-    # applied over this period: last period's command plus the inverter error
-    ea, eb = inverter_error_ab(ia, ib, ic, p)
-    c[L.C_UA] = c[L.C_CMD_A] + ea
-    c[L.C_UB] = c[L.C_CMD_B] + eb
+    # commanded over this period: last period's command, held in the stationary frame (the
+    # inverter error adds to it continuously inside the integrator, motor.electrical_derivs)
+    c[L.C_UA] = c[L.C_CMD_A]
+    c[L.C_UB] = c[L.C_CMD_B]
     # new command, rotated ahead by the delay compensation angle
     th_c = th_e + p[L.P_DELAY_COMP] * w_e * ts
     c[L.C_CMD_A], c[L.C_CMD_B] = inv_park(vd, vq, math.sin(th_c), math.cos(th_c))

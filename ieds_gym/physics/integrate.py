@@ -1,5 +1,17 @@
-"""Fixed-step integration of the coupled model: classical RK4 on all 36 states, sub-stepping
-each control period with the inverter voltage and external torques held.
+"""Fixed-step integration of the coupled model over each control period, with the inverter's
+commanded voltage and the external torques held and the inverter error evaluated continuously
+from the instantaneous phase currents.
+
+Two schemes (``layout.INTEGRATORS``, chosen by ``p[P_INTEGRATOR]``):
+
+* ``"multirate"`` (default): the two electrical states take classical RK4 steps of 2 dt (the
+  rotor angle and speed at the stages predicted to second order from the mechanical state at
+  the step start); the 34 mechanical states take velocity-Verlet half-steps of dt / 2 with the
+  torque from RK4's third-order dense output of the currents. The mesh damping needs the
+  velocity at the new positions: it uses the predictor v + h a (second order overall). One
+  mechanical and half an electrical right-hand side per half-step, instead of four full ones
+  per RK4 step: about twice as fast at the accuracy of RK4 at dt (docs/MODEL.md).
+* ``"rk4"``: classical RK4 on all 36 states at dt (the reference scheme).
 
 ``rhs`` has the signature of an ODE right-hand side with held inputs, so
 ``scipy.integrate.solve_ivp`` can integrate the very same equations as an oracle.
@@ -18,20 +30,23 @@ from numba import njit, prange
 from . import layout as L
 from .control import control_update, sample_into
 from .drivetrain import mechanical_derivs
-from .motor import current_derivs, park, torque
+from .motor import electrical_derivs, torque
 
 # rows of the per-lane work array
 _W_K1, _W_K2, _W_K3, _W_K4, _W_XT, _W_AUX, _W_AUX0, _W_K1_0 = 0, 1, 2, 3, 4, 5, 6, 7
 WORK_SHAPE = (8, L.N_STATE)
+# mechanical generalised coordinates (first-order state index of each position)
+N_MECH = 17
 
 
 @njit(cache=True)
 def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
-    """Time derivative of the state, with held alpha-beta voltage and external torques.
+    """Time derivative of the state, with held alpha-beta command and external torques.
 
     Args:
         x: state (36,) (layout.X_*), SI.
-        u_a, u_b: alpha-beta voltage applied by the inverter, V.
+        u_a, u_b: alpha-beta voltage commanded to the inverter, V; the inverter error of the
+            instantaneous phase currents adds to it (motor.electrical_derivs).
         ext: external torques on the 8 torsional DOF (8,), N·m.
         p: parameter vector (layout.P_*).
         dx: output derivative (36,).
@@ -40,10 +55,10 @@ def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
     pp = p[L.P_POLE_PAIRS]
     th_e = pp * x[L.X_TH0]
     w_e = pp * x[L.X_OM0]
-    u_d, u_q = park(u_a, u_b, math.sin(th_e), math.cos(th_e))
     i_d = x[L.X_ID]
     i_q = x[L.X_IQ]
-    dx[L.X_ID], dx[L.X_IQ] = current_derivs(i_d, i_q, u_d, u_q, w_e, p)
+    dx[L.X_ID], dx[L.X_IQ] = electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th_e),
+                                               math.cos(th_e), w_e, p)
     te = torque(i_d, i_q, p)
     aux[L.A_TE] = te
     mechanical_derivs(x, te, ext, p, dx, aux)
@@ -51,7 +66,9 @@ def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
 
 @njit(cache=True)
 def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, aux0) -> int:
-    """Advance x in place by n_sub RK4 steps; aux0 gets the auxiliaries at the period start.
+    """Advance x in place by n_sub RK4 steps; aux0 gets the auxiliaries at the period start,
+    ``work[_W_K1_0]`` the derivative there, ``work[_W_AUX]`` the auxiliaries at the final
+    state (its mesh deflections are what the divergence check reads).
 
     Returns the number of sub-steps with a mesh inside its backlash (contact loss).
     """
@@ -88,6 +105,104 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
         h6 = dt / 6.0
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    # the mesh deflections of the final state (the last evaluation above was a stage)
+    mechanical_derivs(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, k1, aux)
+    return loss
+
+
+@njit(cache=True, inline="always")
+def _elec(i_d: float, i_q: float, u_a: float, u_b: float, th_m: float, w_m: float, p):
+    pp = p[L.P_POLE_PAIRS]
+    th_e = pp * th_m
+    return electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th_e), math.cos(th_e), pp * w_m, p)
+
+
+@njit(cache=True)
+def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
+    """Advance x in place over one control period with the multirate scheme (module
+    docstring): ``n_e = p[P_NSUB_E]`` electrical RK4 steps, each spanning ``m`` mechanical
+    velocity-Verlet steps of dt / 2 (2 n_sub = n_e m).
+
+    Outputs as :func:`rk4_period`: aux0 and ``work[_W_K1_0]`` at the period start,
+    ``work[_W_AUX]`` at the final state. Contact loss is counted at the positions of the
+    n_sub sub-steps of dt, as in RK4.
+    """
+    dx = work[_W_K1]
+    vh = work[_W_K2]  # velocity after the first half kick, per mechanical DOF
+    acc = work[_W_K3]  # acceleration at the present positions, per mechanical DOF
+    aux = work[_W_AUX, :L.N_AUX]
+    n_sub = int(p[L.P_NSUB])
+    n_e = int(p[L.P_NSUB_E])
+    m = 2 * n_sub // n_e
+    h = 0.5 * p[L.P_DT]
+    he = m * h
+    b1 = p[L.P_MESH1 + L.M_B]
+    b2 = p[L.P_MESH2 + L.M_B]
+    # the period start: records, and the acceleration the first kick uses
+    mechanical_derivs(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, dx, aux)
+    aux[L.A_TE] = torque(x[L.X_ID], x[L.X_IQ], p)
+    for i in range(L.N_AUX):
+        aux0[i] = aux[i]
+    k1_0 = work[_W_K1_0]
+    for i in range(x.shape[0]):
+        k1_0[i] = dx[i]
+    for j in range(8):
+        acc[j] = dx[L.X_OM0 + j]
+    for j in range(9):
+        acc[8 + j] = dx[L.X_V0 + j]
+    loss = 0
+    if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
+        loss += 1
+    half = 0
+    for _ in range(n_e):
+        # electrical RK4 step over he, the rotor moving with its present speed and acceleration
+        th0 = x[L.X_TH0]
+        w0 = x[L.X_OM0]
+        a0 = acc[0]
+        i_d = x[L.X_ID]
+        i_q = x[L.X_IQ]
+        t2 = 0.5 * he
+        k1d, k1q = _elec(i_d, i_q, u_a, u_b, th0, w0, p)
+        thm = th0 + w0 * t2 + 0.5 * a0 * t2 * t2
+        wm = w0 + a0 * t2
+        k2d, k2q = _elec(i_d + t2 * k1d, i_q + t2 * k1q, u_a, u_b, thm, wm, p)
+        k3d, k3q = _elec(i_d + t2 * k2d, i_q + t2 * k2q, u_a, u_b, thm, wm, p)
+        k4d, k4q = _elec(i_d + he * k3d, i_q + he * k3q, u_a, u_b,
+                         th0 + w0 * he + 0.5 * a0 * he * he, w0 + a0 * he, p)
+        for s in range(1, m + 1):
+            # currents at s h from RK4's third-order dense output (no extra evaluation)
+            th = s / m
+            c1 = th * (1.0 - th * (1.5 - th * (2.0 / 3.0)))
+            c23 = th * th * (1.0 - th * (2.0 / 3.0))
+            c4 = th * th * (-0.5 + th * (2.0 / 3.0))
+            i_ds = i_d + he * (c1 * k1d + c23 * (k2d + k3d) + c4 * k4d)
+            i_qs = i_q + he * (c1 * k1q + c23 * (k2q + k3q) + c4 * k4q)
+            # velocity Verlet (kick-drift-kick); the damping at the new positions reads the
+            # predicted velocity v_half + h/2 a_old
+            for j in range(8):
+                v = x[L.X_OM0 + j] + 0.5 * h * acc[j]
+                vh[j] = v
+                x[L.X_TH0 + j] += h * v
+                x[L.X_OM0 + j] = v + 0.5 * h * acc[j]
+            for j in range(9):
+                v = x[L.X_V0 + j] + 0.5 * h * acc[8 + j]
+                vh[8 + j] = v
+                x[L.X_U0 + j] += h * v
+                x[L.X_V0 + j] = v + 0.5 * h * acc[8 + j]
+            mechanical_derivs(x, torque(i_ds, i_qs, p), ext, p, dx, aux)
+            for j in range(8):
+                acc[j] = dx[L.X_OM0 + j]
+                x[L.X_OM0 + j] = vh[j] + 0.5 * h * acc[j]
+            for j in range(9):
+                acc[8 + j] = dx[L.X_V0 + j]
+                x[L.X_V0 + j] = vh[8 + j] + 0.5 * h * acc[8 + j]
+            half += 1
+            if half % 2 == 0 and half < 2 * n_sub:
+                if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
+                    loss += 1
+        h6 = he / 6.0
+        x[L.X_ID] = i_d + h6 * (k1d + 2.0 * (k2d + k3d) + k4d)
+        x[L.X_IQ] = i_q + h6 * (k1q + 2.0 * (k2q + k3q) + k4q)
     return loss
 
 
@@ -98,8 +213,9 @@ MESH_DIVERGENCE_FACTOR = 20.0
 
 @njit(cache=True)
 def check_state(x, p, aux) -> int:
-    """Status code (layout.ST_*): finite state, current below the abort limit, and mesh
-    deflections (``aux``, from the last right-hand-side evaluation) within 20 half-backlashes."""
+    """Status code (layout.ST_*) of the final state x of a step: finite, current below the
+    abort limit, and mesh deflections within 20 half-backlashes. ``aux`` must hold the
+    auxiliaries evaluated *at x* (both period kernels leave them in ``work[_W_AUX]``)."""
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
             return L.ST_NONFINITE
@@ -113,7 +229,8 @@ def check_state(x, p, aux) -> int:
 
 @njit(cache=True)
 def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
-    """One control period: FOC update at its start, then the held-input RK4 sub-steps.
+    """One control period: FOC update at its start, then the sub-steps of the scheme named by
+    ``p[P_INTEGRATOR]`` with the command and the external torques held.
 
     ``rec`` (N_REC,) receives the signals sampled at the period start (t_k = k T_s): true and
     sampled currents, Te, forces, accelerations. Returns a status code (layout.ST_*).
@@ -121,11 +238,14 @@ def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
     control_update(x, c, p, comp_d, comp_q)
     ts = p[L.P_TS]
     dt = p[L.P_DT]
-    n_sub = int(p[L.P_NSUB])  # validated T_s / dt, set once by IEDSParams.lower
     rec[L.R_ID] = x[L.X_ID]
     rec[L.R_IQ] = x[L.X_IQ]
     aux0 = work[_W_AUX0, :L.N_AUX]
-    loss = rk4_period(x, c[L.C_UA], c[L.C_UB], ext, p, n_sub, dt, work, aux0)
+    if p[L.P_INTEGRATOR] == L.I_RK4:
+        # n_sub: the validated T_s / dt, set once by IEDSParams.lower
+        loss = rk4_period(x, c[L.C_UA], c[L.C_UB], ext, p, int(p[L.P_NSUB]), dt, work, aux0)
+    else:
+        loss = multirate_period(x, c[L.C_UA], c[L.C_UB], ext, p, work, aux0)
     k1_0 = work[_W_K1_0]
     rec[L.R_T] = c[L.C_K] * ts
     rec[L.R_TE] = aux0[L.A_TE]
@@ -148,7 +268,7 @@ def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
     rec[L.R_IQ_REF] = c[L.C_IQ_REF]
     rec[L.R_TE_EST] = c[L.C_TE_EST]
     c[L.C_K] += 1.0
-    st = check_state(x, p, work[_W_AUX])
+    st = check_state(x, p, work[_W_AUX])  # the auxiliaries of the final state
     if st == L.ST_OK:
         sample_into(x, c, p)  # the sample at t_(k+1): what the observation and next update see
     return st

@@ -251,7 +251,16 @@ P_MESH2 = PARAMS.add("mesh2", "-", "stage-2 mesh", sub=MESH)
 P_IABORT = PARAMS.add("i_abort", "A", "current magnitude that counts as physical failure")
 P_NSUB = PARAMS.add("n_sub", "-", "mechanical sub-steps per control period (T_s / dt, "
                     "validated by the simulator)", kind="i")
+P_NSUB_E = PARAMS.add("n_sub_e", "-", "electrical RK4 steps per control period of the multirate "
+                      "integrator", kind="i")
+P_INTEGRATOR = PARAMS.add("integrator", "-", "INTEGRATORS code of the scheme", kind="i")
 N_PARAMS = PARAMS.size
+
+# Integration schemes (IEDSParams.lower(integrator=...), Simulator(integrator=...)): the
+# multirate default (electrical RK4 at 2 dt, mechanics velocity Verlet at dt / 2) and the
+# monolithic RK4 on all 36 states at dt (the reference).
+INTEGRATORS = {"multirate": 0, "rk4": 1}
+I_MULTIRATE, I_RK4 = INTEGRATORS["multirate"], INTEGRATORS["rk4"]
 
 # Shaft and torsional DOF each gear sits on: (theta index, planar shaft index)
 MESH1_P, MESH1_G = 1, 2  # gear 1 (shaft 1) drives gear 2 (shaft 2)

@@ -56,8 +56,24 @@ def current_derivs(i_d: float, i_q: float, u_d: float, u_q: float, w_e: float, p
 
 
 @njit(cache=True, inline="always")
+def electrical_derivs(i_d: float, i_q: float, u_a: float, u_b: float, s: float, c: float,
+                      w_e: float, p) -> tuple[float, float]:
+    """di_d/dt, di_q/dt in A/s with the inverter voltage: the held alpha-beta command
+    ``(u_a, u_b)`` plus the inverter error of the *instantaneous* phase currents (eq. 3-5, 8-9).
+
+    ``s``, ``c``: sin and cos of the electrical angle; ``w_e``: electrical speed, rad/s.
+    """
+    i_al, i_be = inv_park(i_d, i_q, s, c)
+    ia, ib, ic = inv_clarke(i_al, i_be)
+    ea, eb = inverter_error_ab(ia, ib, ic, p)
+    u_d, u_q = park(u_a + ea, u_b + eb, s, c)
+    return current_derivs(i_d, i_q, u_d, u_q, w_e, p)
+
+
+@njit(cache=True, inline="always")
 def inverter_error_ab(i_a: float, i_b: float, i_c: float, p) -> tuple[float, float]:
-    """alpha-beta inverter error voltage, V, averaged over one PWM period.
+    """alpha-beta inverter error voltage, V, averaged over one PWM period, for the phase
+    currents at that instant (evaluated continuously inside the integrator, not held).
 
     Each phase loses ``du * sign(i_x)`` to dead time and device drop (eq. 8-9, modelled as a
     voltage per MODEL_NOTES s.1, sign smoothed by tanh over the PWM ripple scale), and gains

@@ -342,11 +342,12 @@ class IEDSParams:
     def as_dict(self) -> dict[str, dict[str, float]]:
         return dataclasses.asdict(self)
 
-    def lower(self, dt: float) -> np.ndarray:
+    def lower(self, dt: float, integrator: str = "multirate") -> np.ndarray:
         """Pack into the flat float64 vector read by the kernels (index names in ``layout``).
 
         Args:
             dt: integration step, s; must divide the control period exactly.
+            integrator: one of ``layout.INTEGRATORS`` ("multirate", the default, or "rk4").
 
         Raises:
             ParameterError: dt does not divide the control period, or a slot of the layout
@@ -369,7 +370,13 @@ class IEDSParams:
         p[L.P_TMAX] = m.peak_torque
         p[L.P_TS] = c.T_s
         p[L.P_DT] = dt
-        p[L.P_NSUB] = substeps(c.T_s, dt)
+        n_sub = substeps(c.T_s, dt)
+        p[L.P_NSUB] = n_sub
+        p[L.P_NSUB_E] = n_sub // 2 if n_sub % 2 == 0 else n_sub  # electrical step 2 dt (or dt)
+        if integrator not in L.INTEGRATORS:
+            raise ParameterError(f"integrator = {integrator!r} is unknown; allowed: "
+                                 f"{sorted(L.INTEGRATORS)}")
+        p[L.P_INTEGRATOR] = L.INTEGRATORS[integrator]
         p[L.P_DELAY_COMP] = c.delay_angle_comp
         p[L.P_IABORT] = c.abort_current_factor * m.i_peak
         J = (d.J_m, d.J_1, d.J_2, d.J_3, d.J_4, d.J_w, d.J_w, d.J_v)

@@ -114,13 +114,17 @@ class Simulator:
         params: drive parameters.
         dt: integration step, s (default 10 us; must divide the 100 us control period and lie
             in RK4's stability region: 20 us is the coarsest accepted for the paper drivetrain).
+        integrator: ``"multirate"`` (default: electrical RK4 at 2 dt, mechanics velocity
+            Verlet at dt / 2) or ``"rk4"`` (monolithic RK4 on all states at dt), see
+            :mod:`ieds_gym.physics.integrate`.
     """
 
-    def __init__(self, params: IEDSParams, dt: float = 10e-6):
+    def __init__(self, params: IEDSParams, dt: float = 10e-6, integrator: str = "multirate"):
         self.params = params
         self.n_sub = check_dt(params, dt)
         self.dt = dt
-        self.p = params.lower(dt)
+        self.integrator = integrator
+        self.p = params.lower(dt, integrator)
         self.T_s = params.control.T_s
         self.x = np.zeros(L.N_STATE)
         self.c = np.zeros(L.N_CTRL)
