@@ -6,11 +6,11 @@ Two schemes (``layout.INTEGRATORS``, chosen by ``p[P_INTEGRATOR]``):
 
 * ``"multirate"`` (default): the two electrical states take classical RK4 steps of 2 dt (the
   rotor angle and speed at the stages predicted to second order from the mechanical state at
-  the step start); the 34 mechanical states take velocity-Verlet half-steps of dt / 2 with the
-  torque from RK4's third-order dense output of the currents. The mesh damping needs the
-  velocity at the new positions: it uses the predictor v + h a (second order overall). One
-  mechanical and half an electrical right-hand side per half-step, instead of four full ones
-  per RK4 step: about twice as fast at the accuracy of RK4 at dt (docs/MODEL.md).
+  the step start); the 34 mechanical states take three velocity-Verlet steps of 2 dt / 3 per
+  electrical step, with the torque from RK4's third-order dense output of the currents. The
+  mesh damping needs the velocity at the new positions: it reads the predictor v + h a
+  (second order overall). 1.5 mechanical and 2 electrical right-hand sides per dt instead of
+  4 full ones: about twice as fast at the accuracy of RK4 at dt (docs/MODEL.md).
 * ``"rk4"``: classical RK4 on all 36 states at dt (the reference scheme).
 
 ``rhs`` has the signature of an ODE right-hand side with held inputs, so
@@ -110,96 +110,87 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
     return loss
 
 
-@njit(cache=True, inline="always")
-def _elec(i_d: float, i_q: float, u_a: float, u_b: float, th_m: float, w_m: float, p):
-    pp = p[L.P_POLE_PAIRS]
-    th_e = pp * th_m
-    return electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th_e), math.cos(th_e), pp * w_m, p)
-
-
 @njit(cache=True)
 def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     """Advance x in place over one control period with the multirate scheme (module
-    docstring): ``n_e = p[P_NSUB_E]`` electrical RK4 steps, each spanning ``m`` mechanical
-    velocity-Verlet steps of dt / 2 (2 n_sub = n_e m).
+    docstring): ``n_e = p[P_NSUB_E]`` electrical RK4 steps, each spanning ``m`` of the
+    ``n_m = p[P_NSUB_M]`` mechanical velocity-Verlet steps (n_m = n_e m).
 
     Outputs as :func:`rk4_period`: aux0 and ``work[_W_K1_0]`` at the period start,
-    ``work[_W_AUX]`` at the final state. Contact loss is counted at the positions of the
-    n_sub sub-steps of dt, as in RK4.
+    ``work[_W_AUX]`` at the final state; returns the mechanical steps that start with a mesh
+    inside its backlash (contact loss).
     """
-    dx = work[_W_K1]
-    vh = work[_W_K2]  # velocity after the first half kick, per mechanical DOF
-    acc = work[_W_K3]  # acceleration at the present positions, per mechanical DOF
+    dx = work[_W_K1]  # derivative at the present positions: dx[X_OM0:], dx[X_V0:] accelerations
+    vh = work[_W_K2]  # velocities after the first half kick (X_OM0.., X_V0.. entries used)
     aux = work[_W_AUX, :L.N_AUX]
-    n_sub = int(p[L.P_NSUB])
     n_e = int(p[L.P_NSUB_E])
-    m = 2 * n_sub // n_e
-    h = 0.5 * p[L.P_DT]
-    he = m * h
+    n_m = int(p[L.P_NSUB_M])
+    m = n_m // n_e
+    he = p[L.P_TS] / n_e
+    h = he / m
+    pp = p[L.P_POLE_PAIRS]
     b1 = p[L.P_MESH1 + L.M_B]
     b2 = p[L.P_MESH2 + L.M_B]
     # the period start: records, and the acceleration the first kick uses
-    mechanical_derivs(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, dx, aux)
-    aux[L.A_TE] = torque(x[L.X_ID], x[L.X_IQ], p)
+    te0 = torque(x[L.X_ID], x[L.X_IQ], p)
+    mechanical_derivs(x, te0, ext, p, dx, aux)
+    aux[L.A_TE] = te0
     for i in range(L.N_AUX):
         aux0[i] = aux[i]
     k1_0 = work[_W_K1_0]
     for i in range(x.shape[0]):
         k1_0[i] = dx[i]
-    for j in range(8):
-        acc[j] = dx[L.X_OM0 + j]
-    for j in range(9):
-        acc[8 + j] = dx[L.X_V0 + j]
     loss = 0
-    if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
-        loss += 1
-    half = 0
+    step = 0
     for _ in range(n_e):
-        # electrical RK4 step over he, the rotor moving with its present speed and acceleration
-        th0 = x[L.X_TH0]
-        w0 = x[L.X_OM0]
-        a0 = acc[0]
+        # electrical RK4 step over he with the rotor at its present speed and acceleration
+        # (stages 2 and 3 share the mid-step angle)
+        th0 = pp * x[L.X_TH0]
+        w0 = pp * x[L.X_OM0]
+        a0 = pp * dx[L.X_OM0]
         i_d = x[L.X_ID]
         i_q = x[L.X_IQ]
         t2 = 0.5 * he
-        k1d, k1q = _elec(i_d, i_q, u_a, u_b, th0, w0, p)
-        thm = th0 + w0 * t2 + 0.5 * a0 * t2 * t2
+        k1d, k1q = electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th0), math.cos(th0), w0, p)
+        th = th0 + w0 * t2 + 0.5 * a0 * t2 * t2
+        sm = math.sin(th)
+        cm = math.cos(th)
         wm = w0 + a0 * t2
-        k2d, k2q = _elec(i_d + t2 * k1d, i_q + t2 * k1q, u_a, u_b, thm, wm, p)
-        k3d, k3q = _elec(i_d + t2 * k2d, i_q + t2 * k2q, u_a, u_b, thm, wm, p)
-        k4d, k4q = _elec(i_d + he * k3d, i_q + he * k3q, u_a, u_b,
-                         th0 + w0 * he + 0.5 * a0 * he * he, w0 + a0 * he, p)
+        k2d, k2q = electrical_derivs(i_d + t2 * k1d, i_q + t2 * k1q, u_a, u_b, sm, cm, wm, p)
+        k3d, k3q = electrical_derivs(i_d + t2 * k2d, i_q + t2 * k2q, u_a, u_b, sm, cm, wm, p)
+        th = th0 + w0 * he + 0.5 * a0 * he * he
+        k4d, k4q = electrical_derivs(i_d + he * k3d, i_q + he * k3q, u_a, u_b, math.sin(th),
+                                     math.cos(th), w0 + a0 * he, p)
         for s in range(1, m + 1):
+            if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
+                loss += 1  # the mesh state at the start of this mechanical step
             # currents at s h from RK4's third-order dense output (no extra evaluation)
-            th = s / m
-            c1 = th * (1.0 - th * (1.5 - th * (2.0 / 3.0)))
-            c23 = th * th * (1.0 - th * (2.0 / 3.0))
-            c4 = th * th * (-0.5 + th * (2.0 / 3.0))
+            f = s / m
+            c1 = f * (1.0 - f * (1.5 - f * (2.0 / 3.0)))
+            c23 = f * f * (1.0 - f * (2.0 / 3.0))
+            c4 = f * f * (-0.5 + f * (2.0 / 3.0))
             i_ds = i_d + he * (c1 * k1d + c23 * (k2d + k3d) + c4 * k4d)
             i_qs = i_q + he * (c1 * k1q + c23 * (k2q + k3q) + c4 * k4q)
             # velocity Verlet (kick-drift-kick); the damping at the new positions reads the
             # predicted velocity v_half + h/2 a_old
             for j in range(8):
-                v = x[L.X_OM0 + j] + 0.5 * h * acc[j]
-                vh[j] = v
+                a = dx[L.X_OM0 + j]
+                v = x[L.X_OM0 + j] + 0.5 * h * a
+                vh[L.X_OM0 + j] = v
                 x[L.X_TH0 + j] += h * v
-                x[L.X_OM0 + j] = v + 0.5 * h * acc[j]
+                x[L.X_OM0 + j] = v + 0.5 * h * a
             for j in range(9):
-                v = x[L.X_V0 + j] + 0.5 * h * acc[8 + j]
-                vh[8 + j] = v
+                a = dx[L.X_V0 + j]
+                v = x[L.X_V0 + j] + 0.5 * h * a
+                vh[L.X_V0 + j] = v
                 x[L.X_U0 + j] += h * v
-                x[L.X_V0 + j] = v + 0.5 * h * acc[8 + j]
+                x[L.X_V0 + j] = v + 0.5 * h * a
             mechanical_derivs(x, torque(i_ds, i_qs, p), ext, p, dx, aux)
             for j in range(8):
-                acc[j] = dx[L.X_OM0 + j]
-                x[L.X_OM0 + j] = vh[j] + 0.5 * h * acc[j]
+                x[L.X_OM0 + j] = vh[L.X_OM0 + j] + 0.5 * h * dx[L.X_OM0 + j]
             for j in range(9):
-                acc[8 + j] = dx[L.X_V0 + j]
-                x[L.X_V0 + j] = vh[8 + j] + 0.5 * h * acc[8 + j]
-            half += 1
-            if half % 2 == 0 and half < 2 * n_sub:
-                if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
-                    loss += 1
+                x[L.X_V0 + j] = vh[L.X_V0 + j] + 0.5 * h * dx[L.X_V0 + j]
+            step += 1
         h6 = he / 6.0
         x[L.X_ID] = i_d + h6 * (k1d + 2.0 * (k2d + k3d) + k4d)
         x[L.X_IQ] = i_q + h6 * (k1q + 2.0 * (k2q + k3q) + k4q)

@@ -170,8 +170,8 @@ R_VD = RECORD.add("v_d", "V", "d voltage command incl. compensation")
 R_VQ = RECORD.add("v_q", "V", "q voltage command incl. compensation")
 R_COMP_D = RECORD.add("comp_d", "V", "compensation voltage, d")
 R_COMP_Q = RECORD.add("comp_q", "V", "compensation voltage, q")
-R_CONTACT_LOSS = RECORD.add("contact_loss", "-", "sub-steps of this period with a mesh inside "
-                            "its backlash", kind="i")
+R_CONTACT_LOSS = RECORD.add("contact_loss", "-", "mechanical sub-steps of this period (of the "
+                            "integrator in use) with a mesh inside its backlash", kind="i")
 R_TH_E = RECORD.add("theta_e", "rad", "sampled electrical angle")
 R_ID_REF = RECORD.add("i_d_ref", "A", "d current reference")
 R_IQ_REF = RECORD.add("i_q_ref", "A", "q current reference")
@@ -253,11 +253,13 @@ P_NSUB = PARAMS.add("n_sub", "-", "mechanical sub-steps per control period (T_s 
                     "validated by the simulator)", kind="i")
 P_NSUB_E = PARAMS.add("n_sub_e", "-", "electrical RK4 steps per control period of the multirate "
                       "integrator", kind="i")
+P_NSUB_M = PARAMS.add("n_sub_m", "-", "mechanical velocity-Verlet steps per control period of the "
+                      "multirate integrator (a multiple of n_sub_e)", kind="i")
 P_INTEGRATOR = PARAMS.add("integrator", "-", "INTEGRATORS code of the scheme", kind="i")
 N_PARAMS = PARAMS.size
 
 # Integration schemes (IEDSParams.lower(integrator=...), Simulator(integrator=...)): the
-# multirate default (electrical RK4 at 2 dt, mechanics velocity Verlet at dt / 2) and the
+# multirate default (electrical RK4 at 2 dt, mechanics velocity Verlet at 2 dt / 3) and the
 # monolithic RK4 on all 36 states at dt (the reference).
 INTEGRATORS = {"multirate": 0, "rk4": 1}
 I_MULTIRATE, I_RK4 = INTEGRATORS["multirate"], INTEGRATORS["rk4"]

@@ -55,6 +55,22 @@ def current_derivs(i_d: float, i_q: float, u_d: float, u_q: float, w_e: float, p
     return did, diq
 
 
+# tanh(x) rounds to exactly +-1.0 in float64 for |x| >= 19.0616 (1 - tanh x < 2^-54); past
+# this bound the smoothed sign skips the libm call (same result bit for bit, a test checks it).
+TANH_SATURATION = 19.1
+
+
+@njit(cache=True, inline="always")
+def smooth_sign(x: float) -> float:
+    """tanh(x), with the saturated range returned directly (the inverter error evaluates it
+    three times per right-hand side, mostly at currents far above i_threshold)."""
+    if x > TANH_SATURATION:
+        return 1.0
+    if x < -TANH_SATURATION:
+        return -1.0
+    return math.tanh(x)
+
+
 @njit(cache=True, inline="always")
 def electrical_derivs(i_d: float, i_q: float, u_a: float, u_b: float, s: float, c: float,
                       w_e: float, p) -> tuple[float, float]:
@@ -83,9 +99,9 @@ def inverter_error_ab(i_a: float, i_b: float, i_c: float, p) -> tuple[float, flo
     """
     du = p[L.P_DU]
     ith = p[L.P_ITH]
-    ea = -du * math.tanh(i_a / ith) + p[L.P_DCA]
-    eb = -du * math.tanh(i_b / ith) + p[L.P_DCB]
-    ec = -du * math.tanh(i_c / ith) + p[L.P_DCC]
+    ea = -du * smooth_sign(i_a / ith) + p[L.P_DCA]
+    eb = -du * smooth_sign(i_b / ith) + p[L.P_DCB]
+    ec = -du * smooth_sign(i_c / ith) + p[L.P_DCC]
     return clarke(ea, eb, ec)
 
 

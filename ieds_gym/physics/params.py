@@ -372,7 +372,7 @@ class IEDSParams:
         p[L.P_DT] = dt
         n_sub = substeps(c.T_s, dt)
         p[L.P_NSUB] = n_sub
-        p[L.P_NSUB_E] = n_sub // 2 if n_sub % 2 == 0 else n_sub  # electrical step 2 dt (or dt)
+        p[L.P_NSUB_E], p[L.P_NSUB_M] = multirate_steps(n_sub)
         if integrator not in L.INTEGRATORS:
             raise ParameterError(f"integrator = {integrator!r} is unknown; allowed: "
                                  f"{sorted(L.INTEGRATORS)}")
@@ -438,6 +438,15 @@ def substeps(T_s: float, dt: float) -> int:
             f"dt = {dt!r} s does not divide the control period T_s = {T_s!r} s; allowed: T_s / n "
             f"for integer n >= 1 (e.g. {T_s / 5:.3g}, {T_s / 10:.3g}, {T_s / 20:.3g} s)")
     return n
+
+
+def multirate_steps(n_sub: int) -> tuple[int, int]:
+    """(electrical RK4 steps, mechanical velocity-Verlet steps) per control period of the
+    multirate integrator for n_sub RK4 steps of dt: electrical steps of 2 dt spanning three
+    mechanical steps of 2 dt / 3 (for odd n_sub: dt and two of dt / 2)."""
+    if n_sub % 2 == 0:
+        return n_sub // 2, 3 * n_sub // 2
+    return n_sub, 2 * n_sub
 
 
 def paper_preset() -> IEDSParams:

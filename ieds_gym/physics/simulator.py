@@ -115,7 +115,7 @@ class Simulator:
         dt: integration step, s (default 10 us; must divide the 100 us control period and lie
             in RK4's stability region: 20 us is the coarsest accepted for the paper drivetrain).
         integrator: ``"multirate"`` (default: electrical RK4 at 2 dt, mechanics velocity
-            Verlet at dt / 2) or ``"rk4"`` (monolithic RK4 on all states at dt), see
+            Verlet at 2 dt / 3) or ``"rk4"`` (monolithic RK4 on all states at dt), see
             :mod:`ieds_gym.physics.integrate`.
     """
 
