@@ -1,7 +1,8 @@
-"""Command line: ``ieds-gym simulate | ...``. Thin: parses arguments and delegates.
+"""Command line: ``ieds-gym simulate | leaderboard | evaluate | train``.
 
-This is the one module that may import ``baselines`` and ``agents``, lazily, inside the command
-that needs them.
+Thin: it parses arguments and delegates. Policies, the trainer and the closed-loop runner come
+from the registry (:mod:`ieds_gym.evaluation.registry`), into which ``baselines`` and
+``agents`` register through package entry points; nothing here imports them.
 """
 
 from __future__ import annotations
@@ -11,8 +12,6 @@ import sys
 from collections.abc import Sequence
 
 from .physics.params import ParameterError
-
-CONTROLLERS = ("none", "qpmr", "ffhc", "qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 
 
 def _build_scenario(args: argparse.Namespace):
@@ -37,13 +36,13 @@ def _build_scenario(args: argparse.Namespace):
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .analysis.simulate import format_table, paper_comparison, run_scenario, save_run
+    from .evaluation import registry
 
     sc = _build_scenario(args)
     if args.controller != "none":
-        from baselines.run import run_with_controller  # lazy: baselines sit on top
-
-        result, before = run_with_controller(sc, args.controller, dt=args.dt, seed=args.seed,
-                                             progress=not args.quiet)
+        registry.get_policy(args.controller, kinds=["classical"])  # a clear error first
+        result, before = registry.runner()(sc, args.controller, dt=args.dt, seed=args.seed,
+                                           progress=not args.quiet)
     else:
         result, before = run_scenario(sc, dt=args.dt, progress=not args.quiet), None
     out = save_run(result, args.out, figures=not args.no_figures)
@@ -80,119 +79,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-# ---------------------------------------------------------------- policies -------------
-def builtin_policies(include_agents: bool = True) -> list:
-    """The leaderboard's policies: none, the classical baselines, the shipped agents."""
-    from functools import partial
-
-    from .evaluation.evaluator import PolicySpec, ZeroPolicy
-
-    specs = [PolicySpec("none", ZeroPolicy, kind="reference", source="no compensation")]
-    from baselines.policies import CONTROLLER_NAMES, make_policy  # lazy: baselines on top
-
-    for name in CONTROLLER_NAMES:
-        specs.append(PolicySpec(name, partial(make_policy, name), kind="classical",
-                                source=f"baselines.policies.make_policy({name!r})"))
-    if include_agents:
-        specs.extend(shipped_agents(make_policy))
-    return specs
-
-
-def shipped_agents(make_base) -> list:
-    """PolicySpecs of the agents shipped under agents/models (safe format, no pickle).
-
-    A residual agent is evaluated together with the base policy named in its config, built
-    here (agents/ and baselines/ never import each other)."""
-    from pathlib import Path
-
-    import agents
-    from agents.policy_io import load_policy
-    from agents.wrappers import ResidualPolicy
-
-    from .evaluation.evaluator import PolicySpec
-
-    out = []
-    root = Path(agents.__file__).resolve().parent / "models"
-    for d in sorted(root.glob("*/policy.json")):
-        pol = load_policy(d.parent)
-        res = pol.config.get("residual")
-
-        def make(d=d.parent, res=res):
-            agent = load_policy(d)
-            if res:
-                return ResidualPolicy(agent, make_base(res["base"]), res["gain"])
-            return agent
-
-        out.append(PolicySpec(d.parent.name, make, pol.interface_kwargs, kind="agent",
-                              source=f"agents/models/{d.parent.name}"))
-    return out
-
-
-def user_policy(ref: str):
-    """A PolicySpec from ``module:object`` (an object with ``predict``, or a zero-argument
-    factory/class returning one; optional ``env_kwargs`` attribute) or a saved-model path."""
-    import importlib
-    from pathlib import Path
-
-    from .evaluation.evaluator import PolicyError, PolicySpec
-
-    path = Path(ref)
-    if path.exists():
-        from agents.policy_io import load_policy  # lazy
-
-        pol = load_policy(path)
-        kw = getattr(pol, "interface_kwargs", None)
-        if getattr(pol, "config", {}).get("residual"):
-            raise PolicyError(f"--policy {ref!r} is a residual agent: evaluate it through the "
-                              "built-in registry (agents/models) or wrap it with "
-                              "agents.wrappers.ResidualPolicy in a module:object")
-        return PolicySpec(path.name, lambda: pol, dict(kw or {}), kind="user",
-                          source=str(path))
-    if ":" not in ref:
-        raise PolicyError(f"--policy {ref!r}: neither an existing model path nor "
-                          "'module:object'")
-    mod_name, _, attr = ref.partition(":")
-    try:
-        obj = getattr(importlib.import_module(mod_name), attr)
-    except (ImportError, AttributeError) as e:
-        raise PolicyError(f"--policy {ref!r}: cannot import {attr!r} from {mod_name!r}: {e}") \
-            from None
-
-    def make():
-        is_instance = not isinstance(obj, type) and callable(getattr(obj, "predict", None))
-        pol = obj if is_instance else obj()
-        if not callable(getattr(pol, "predict", None)):
-            raise PolicyError(f"--policy {ref!r}: {type(pol).__name__} has no predict method")
-        return pol
-
-    return PolicySpec(attr, make, dict(getattr(obj, "env_kwargs", {}) or {}), kind="user",
-                      source=ref)
-
-
-def _select_policies(names: list[str] | None, users: list[str] | None) -> list:
-    from .evaluation.evaluator import PolicyError
-
-    specs = builtin_policies()
-    if names:
-        known = {s.name: s for s in specs}
-        unknown = [n for n in names if n not in known]
-        if unknown:
-            raise PolicyError(f"unknown policies {unknown}; built-in: {sorted(known)} (use "
-                              "--user-policy module:object or a model path for others)")
-        keep = set(names) | {"none", "qpmr_ffhc"}
-        specs = [s for s in specs if s.name in keep]
-    for u in users or []:
-        specs.append(user_policy(u))
-    return specs
-
-
 def cmd_leaderboard(args: argparse.Namespace) -> int:
+    from .evaluation import registry
     from .evaluation.report import run_leaderboard
     from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
 
     seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
     entries = get_entries(args.scenarios, quick=args.quick)
-    specs = _select_policies(args.policies, args.user_policy)
+    specs = registry.select(args.policies, args.user_policy or ())
     res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet)
     from pathlib import Path
 
@@ -207,12 +101,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
+    from .evaluation import registry
     from .evaluation.evaluator import add_paired_metrics, evaluate
     from .evaluation.stats import mean_ci
     from .evaluation.suite import EVAL_SEEDS, get_entries
 
-    specs = {s.name: s for s in builtin_policies()}
-    spec = specs.get(args.policy) or user_policy(args.policy)
+    specs = {s.name: s for s in registry.policies()}
+    spec = specs.get(args.policy) or registry.user_policy(args.policy)
     entry = get_entries([args.scenario])[0]
     seeds = args.seeds or EVAL_SEEDS[:3]
     rows = {spec.name: evaluate(spec, entry, seeds)}
@@ -239,25 +134,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_train(args: argparse.Namespace | list[str]) -> int:
-    from agents.config import ConfigError, load_config  # lazy: agents on top
-    from agents.train import add_train_arguments, run_train
+def cmd_train(argv: list[str]) -> int:
+    """``ieds-gym train ...``: the registered trainer parses its own options."""
+    from .evaluation import registry
 
-    ap = argparse.ArgumentParser(prog="ieds-gym train",
-                                 description="Train PPO on the batched ieds-gym env.")
-    add_train_arguments(ap)
-    targs = ap.parse_args(args if isinstance(args, list) else [])
-    base = None
-    try:
-        cfg = load_config(targs.config, env_id=targs.env)
-    except ConfigError as e:
-        print(f"ieds-gym train: error: {e}", file=sys.stderr)
-        return 2
-    if cfg.residual.get("enabled"):
-        from baselines.policies import make_policy  # lazy: the residual agent's base
-
-        base = make_policy(cfg.residual["base"])
-    return run_train(targs, base_policy=base)
+    return registry.trainer()(argv)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -273,7 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--offset-a", type=float, default=None,
                     help="sensor_offset scenario: phase-A sensor offset [A]")
-    sp.add_argument("--controller", default="none", choices=CONTROLLERS)
+    sp.add_argument("--controller", default="none",
+                    help="a registered classical policy, e.g. qpmr, ffhc, qpmr_ffhc "
+                         "(ieds-gym leaderboard lists them)")
     sp.add_argument("--out", default="out/simulate")
     sp.add_argument("--no-figures", action="store_true")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -297,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     # for importing stable-baselines3 and torch
     tr = sub.add_parser("train", add_help=False,
                         help="train a PPO agent (stable-baselines3); --help lists its options")
-    tr.set_defaults(func=cmd_train)
+    tr.set_defaults(func=lambda args: cmd_train([]))
 
     ev = sub.add_parser("evaluate", help="one policy's metrics on one suite entry")
     ev.add_argument("--policy", required=True,

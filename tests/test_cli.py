@@ -51,3 +51,66 @@ def test_simulate_operating_point_and_errors(tmp_path, capsys):
     rc = main(["simulate", "--dt", "25e-6", "--out", str(tmp_path / "bad"), "--quiet"])
     assert rc == 2
     assert "outside the RK4 stability region" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------- the policy registry ---
+def _extra_policies():
+    from ieds_gym.evaluation.evaluator import PolicySpec, ZeroPolicy
+
+    return [PolicySpec("my_zero", ZeroPolicy, kind="user", source="tests")]
+
+
+def test_registry_lists_what_the_packages_register():
+    from baselines.policies import CONTROLLER_NAMES
+    from ieds_gym.evaluation import registry
+
+    specs = registry.policies()
+    kinds = [s.kind for s in specs]
+    assert specs[0].name == "none" and kinds == sorted(kinds, key=registry.KIND_ORDER.index)
+    assert [s.name for s in specs if s.kind == "classical"] == list(CONTROLLER_NAMES)
+    agents = [s.name for s in specs if s.kind == "agent"]
+    assert "ppo_torque_ripple" in agents and "ppo_torque_ripple_residual" in agents
+    res = registry.get_policy("ppo_torque_ripple_residual").make()
+    assert type(res.base).__name__ == "HCCPolicy"  # its base, asked from the registry
+    assert registry.names(["classical"]) == list(CONTROLLER_NAMES)
+    with pytest.raises(ValueError, match=r"unknown policy 'nope'; registered: \['ffhc'"):
+        registry.get_policy("nope")
+
+
+def _add_provider(monkeypatch, value: str) -> None:
+    """Pretend an installed package declares ``value`` in the ``ieds_gym.policies`` group."""
+    from importlib.metadata import EntryPoint
+
+    from ieds_gym.evaluation import registry
+
+    real = registry.entry_points
+
+    def with_extra(group):
+        eps = list(real(group=group))
+        if group == registry.POLICIES:
+            eps.append(EntryPoint("mine", value, group))
+        return eps
+
+    monkeypatch.setattr(registry, "entry_points", with_extra)
+
+
+def test_a_package_registers_through_its_entry_point(monkeypatch):
+    from ieds_gym.evaluation import registry
+
+    _add_provider(monkeypatch, "tests.test_cli:_extra_policies")
+    assert registry.get_policy("my_zero").source == "tests"
+    assert registry.names()[-1] == "my_zero"  # kind "user" sorts last
+    assert [s.name for s in registry.select(["qpmr"])] == ["none", "qpmr", "qpmr_ffhc"]
+    monkeypatch.undo()
+    _add_provider(monkeypatch, "tests.test_cli:no_such_function")
+    with pytest.raises(ValueError, match="entry point 'mine' = 'tests.test_cli:no_such_function'"):
+        registry.policies()
+
+
+def test_cli_delegates_policies_and_training_to_the_registry(tmp_path, capsys):
+    rc = main(["simulate", "--controller", "nope", "--out", str(tmp_path), "--quiet"])
+    assert rc == 2
+    assert "unknown policy 'nope'; registered: ['ffhc'" in capsys.readouterr().err
+    rc = main(["train", "--config", str(tmp_path / "missing.toml")])  # the registered trainer
+    assert rc == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -18,7 +18,8 @@ from ieds_gym.evaluation.suite import (
     default_suite,
     get_entries,
 )
-from ieds_gym.cli import main, user_policy
+from ieds_gym.cli import main
+from ieds_gym.evaluation.registry import user_policy
 from ieds_gym.tasks.scenarios import condition1, condition2
 
 

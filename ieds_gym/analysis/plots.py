@@ -60,8 +60,6 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
     With ``before`` (an uncompensated run), each panel overlays before and after, in the style
     of the paper's Fig. 20-25.
     """
-    from .simulate import characteristic_lines
-
     plt = _plt()
     sl = _window(result)
     sig = {k: v[sl] for k, v in result.signals.items()}
@@ -70,7 +68,9 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
         bsl = _window(before)
         bsig = {k: v[bsl] for k, v in before.signals.items()}
     t = sig["t"]
-    lines = characteristic_lines(result.scenario)
+    p = result.scenario.params()  # (not simulate.characteristic_lines: plots is a leaf)
+    lines = metrics.characteristic_frequencies(result.scenario.speed_rpm, p.motor.pole_pairs,
+                                               p.stage1.z_p, p.stage1.z_g, p.stage2.z_p)
     mk = {k: lines[k] for k in ("f_s", "6f_s", "12f_s", "f_m1", "f_m2")}
 
     def panel(fname, keys, unit, title, fmax=1000.0):
