@@ -55,14 +55,44 @@ def p_gain_policy(obs: np.ndarray, gain_v_per_a: float = 0.2, max_voltage: float
 @pytest.mark.parametrize("env_id", IDS)
 def test_registered(env_id):
     spec = gym.spec(env_id)
-    assert spec.max_episode_steps == ieds_gym.MAX_EPISODE_STEPS == max_episode_steps() == 5000
+    assert spec.max_episode_steps is None  # the env's own arguments decide (Episode End)
     assert spec.vector_entry_point == "ieds_gym.envs.vector:IEDSVectorEnv"
     env = gym.make(env_id)
+    assert not isinstance(env, gym.wrappers.TimeLimit)
     assert env.unwrapped.config.reward_mode == ieds_gym.ENV_IDS[env_id]
-    assert env.unwrapped.max_episode_steps == spec.max_episode_steps
+    assert env.unwrapped.max_episode_steps == env.spec.max_episode_steps == max_episode_steps()
+    assert max_episode_steps() == 5000
     assert env.unwrapped.metadata["control_period"] == 1e-4
     assert env.unwrapped.metadata["dt"] == 10e-6
-    assert ieds_gym.__version__ == "0.1.0"
+
+
+def test_version_is_the_installed_package_version():
+    from importlib.metadata import version
+
+    assert ieds_gym.__version__ == version("ieds-gym")
+
+
+def test_signature_is_the_one_list_of_arguments():
+    """IEDSEnv(**kwargs) shows EnvArgs' fields and defaults; the docstring table lists them."""
+    import dataclasses
+    import inspect
+
+    from ieds_gym.envs import EnvArgs, IEDSVectorEnv
+
+    fields = {f.name: f.default for f in dataclasses.fields(EnvArgs)}
+    sig = inspect.signature(IEDSEnv)
+    assert {k: p.default for k, p in sig.parameters.items()} == fields
+    vsig = inspect.signature(IEDSVectorEnv)
+    assert list(vsig.parameters)[:3] == ["num_envs", "max_episode_steps", "autoreset_mode"]
+    assert {k: vsig.parameters[k].default for k in fields} == fields
+    table = re.findall(r"^\s*\| `(\w+)`\s*\|[^|]*\|\s*([^|]+?)\s*\|$", IEDSEnv.__doc__,
+                       re.MULTILINE)
+    assert tuple(name for name, _ in table) == tuple(fields)
+    for name, shown in table:
+        if shown in ("set by the id", "see Rewards", "the scenario's"):
+            continue
+        d = fields[name]
+        assert shown.strip('"') == str(d) or (isinstance(d, float) and float(shown) == d), name
 
 
 # ----------------------------------------------------------------------- env checkers ---
@@ -364,7 +394,7 @@ def test_non_finite_state_is_terminated_with_last_finite_observation():
     env = IEDSEnv()
     env.reset()
     obs_before, *_ = env.step(ZERO)
-    env._s[K.S_X + L.X_IQ] = np.nan
+    env._lanes.S[0, K.S_X + L.X_IQ] = np.nan
     obs, r, term, trunc, info = env.step(ZERO)
     assert term and info["diverged"]
     assert info["termination_reason"] == L.STATUS_TEXT[L.ST_NONFINITE]
@@ -501,7 +531,8 @@ def test_out_of_range_action_is_clipped():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(scenaro="condition1"), r"unknown argument.*scenaro.*allowed.*'scenario'"),
+    (dict(scenaro="condition1"), r"^IEDSEnv\.__init__\(\) got an unexpected keyword argument "
+                                 r"'scenaro'; allowed: \[.*'scenario'"),
     (dict(scenario="condition3"), r"scenario = 'condition3'.*allowed.*'condition1'"),
     (dict(reward_mode="speed"), r"reward_mode.*allowed.*'torque_ripple'"),
     (dict(reward_weights={"ripple": 1.0}), r"unknown term 'ripple'.*allowed.*'torque_ripple'"),
@@ -529,7 +560,8 @@ def test_bad_make_arguments(kwargs, match):
 
 
 def test_bad_make_arguments_through_gymnasium_make():
-    with pytest.raises(TypeError, match=r"unknown argument.*foo.*allowed"):
+    with pytest.raises(TypeError, match=r"^IEDSEnv\.__init__\(\) got an unexpected keyword "
+                                        r"argument 'foo'; allowed: \['reward_mode'"):
         gym.make(IDS[0], foo=1)
     with pytest.raises(ValueError, match=r"scenario = 'nope'.*allowed"):
         gym.make(IDS[1], scenario="nope")
@@ -551,23 +583,37 @@ def test_reset_options():
 
 
 # ------------------------------------------------------------- truncation, render ---
-def test_truncation_own_limit_and_time_limit():
-    env = IEDSEnv(episode_duration=0.01)
-    assert env.max_episode_steps == 100
-    _, _, infos = rollout(env, 200)
-    assert len(infos) == 100
-    # through make: a shorter episode is cut by the env itself; pass max_episode_steps for
-    # longer ones (or -1 to drop the TimeLimit wrapper)
-    env = gym.make(IDS[0], episode_duration=0.01)
-    env.reset()
-    for k in range(1, 101):
-        *_, trunc, _ = env.step(ZERO)
-        assert trunc == (k == 100)
-    n = max_episode_steps(1.0, 2)
-    env = gym.make(IDS[0], episode_duration=1.0, action_period=2, max_episode_steps=n)
-    assert n == env.unwrapped.max_episode_steps == 5000
-    env = gym.make(IDS[0], max_episode_steps=-1)
-    assert not isinstance(env, gym.wrappers.TimeLimit)
+#: (episode_duration s, action_period): each a whole number of agent steps; (1.0, 1) is
+#: twice the old fixed TimeLimit of 5000 steps.
+LENGTHS = [(0.0006, 1), (0.0006, 2), (0.0006, 3), (0.0012, 4), (0.003, 5), (0.0036, 6),
+           (0.1, 10), pytest.param(0.5, 1, marks=pytest.mark.slow),
+           pytest.param(1.0, 1, marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("duration, period", LENGTHS)
+def test_make_ends_the_episode_where_asked(duration, period):
+    n = max_episode_steps(duration, period)
+    assert n == round(duration / (period * 1e-4))
+    for kw in ({}, {"max_episode_steps": n}, {"max_episode_steps": -1}):
+        env = gym.make(IDS[0], episode_duration=duration, action_period=period, **kw)
+        assert env.spec.max_episode_steps == n  # the env's own length, whatever the wrappers
+        env.reset()
+        for k in range(1, n + 1):
+            *_, term, trunc, info = env.step(ZERO)
+            assert not term and trunc == (k == n), (k, n)
+        assert info["t"] == pytest.approx(0.2 + duration - 1e-4)  # the last period's start
+
+
+def test_a_contradicting_time_limit_is_an_error():
+    env = gym.make(IDS[0], episode_duration=1.0, max_episode_steps=5000)
+    with pytest.raises(ValueError, match=r"max_episode_steps = 5000 contradicts "
+                                         r"episode_duration = 1 s .* = 10000 steps"):
+        env.reset()
+    env = gym.make(IDS[0], episode_duration=0.01, action_period=2)
+    assert env.unwrapped.max_episode_steps == 50
+    env.reset()  # no TimeLimit in the way
+    with pytest.raises(ValueError, match=r"max_episode_steps = 7 contradicts"):
+        gym.make(IDS[0], max_episode_steps=7).reset()
 
 
 def test_render_rgb_array():
@@ -587,7 +633,7 @@ def test_decode_observation_recovers_physical_units():
     env.reset()
     obs, *_ = env.step(np.array([0.5, -0.25]))
     d = T.decode_observation(obs, max_voltage=5.0)
-    c = env._s[K.S_C:K.S_C + L.N_CTRL]  # the controller samples behind the observation
+    c = env._lanes.S[0, K.S_C:K.S_C + L.N_CTRL]  # the controller samples behind the observation
     for name, idx in (("i_d_meas", L.C_ID_M), ("i_q_meas", L.C_IQ_M), ("i_q_ref", L.C_IQ_REF),
                       ("omega_m", L.C_W_M), ("Te_est", L.C_TE_EST)):
         assert d[name] == pytest.approx(c[idx], rel=1e-6, abs=1e-4)

@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode
 import ieds_gym
 from agents.sb3_vec_env import IEDSSB3VecEnv, make_sb3_vec_env, split_infos
 from ieds_gym import tasks as T
-from ieds_gym.envs import IEDSEnv, IEDSVectorEnv
+from ieds_gym.envs import IEDSEnv, IEDSVectorEnv, max_episode_steps
 from ieds_gym.physics import layout as L
 
 IDS = list(ieds_gym.ENV_IDS)
@@ -190,6 +190,33 @@ def test_make_vec_and_spaces():
     assert infos["reward_terms"]["bearing_force"].shape == (4,)
 
 
+@pytest.mark.parametrize("duration, period", [
+    (0.0006, 1), (0.0006, 3), (0.0012, 4), (0.0036, 6), (0.1, 10),
+    pytest.param(1.0, 1, marks=pytest.mark.slow)])  # 10000 steps: twice the old fixed limit
+def test_make_vec_and_sb3_adapter_end_where_asked(duration, period):
+    """episode_duration and action_period alone set the length: no fixed step limit."""
+    n = max_episode_steps(duration, period)
+    kw = dict(episode_duration=duration, action_period=period)
+    zero = np.zeros((2, 2))
+    for extra in ({}, {"max_episode_steps": n}):
+        venv = gym.make_vec(IDS[0], num_envs=2, **kw, **extra)
+        assert venv.max_episode_steps == n
+        venv.reset(seed=0)
+        for k in range(1, n + 1):
+            *_, term, trunc, _ = venv.step(zero)
+            assert not term.any() and trunc.tolist() == [k == n] * 2, (k, n)
+    sb3 = make_sb3_vec_env(IDS[0], num_envs=2, **kw)
+    sb3.reset()
+    for k in range(1, n + 1):
+        _, _, dones, infos = sb3.step(zero)
+        assert dones.tolist() == [k == n] * 2, (k, n)
+    assert all(info["TimeLimit.truncated"] for info in infos)
+    with pytest.raises(ValueError, match=rf"max_episode_steps = {n + 1} contradicts .* = {n} "):
+        gym.make_vec(IDS[0], num_envs=2, max_episode_steps=n + 1, **kw)
+    with pytest.raises(ValueError, match=rf"max_episode_steps = {n - 1} contradicts"):
+        make_sb3_vec_env(IDS[0], num_envs=2, max_episode_steps=n - 1, **kw)
+
+
 def test_vector_bad_input():
     venv = IEDSVectorEnv(2)
     with pytest.raises(RuntimeError, match="reset"):
@@ -201,7 +228,8 @@ def test_vector_bad_input():
         venv.step(np.array([[0.0, 0.0], [np.nan, 0.0]]))
     with pytest.raises(ValueError, match="seed"):
         venv.reset(seed=[1])
-    with pytest.raises(TypeError, match=r"unknown argument.*allowed"):
+    with pytest.raises(TypeError, match=r"^IEDSVectorEnv\.__init__\(\) got an unexpected keyword "
+                                        r"argument 'scenarioo'; allowed"):
         IEDSVectorEnv(2, scenarioo="x")
     with pytest.raises(ValueError, match="autoreset_mode.*allowed"):
         IEDSVectorEnv(2, autoreset_mode="sometimes")
@@ -294,3 +322,22 @@ def test_sb3_ppo_on_adapter():
     obs = venv.reset()
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (4, 2)
+
+
+def test_render_after_a_lane_stepped_zero_periods():
+    """A failed lane under Disabled autoreset is stepped but runs 0 periods: the Te history
+    keeps its trace and render still draws every lane."""
+    kw = dict(params={"control.abort_current_factor": 1.0}, max_voltage=66.0,
+              episode_duration=0.05, render_mode="rgb_array")
+    venv = IEDSVectorEnv(2, autoreset_mode="Disabled", **kw)
+    obs, _ = venv.reset(seed=1)
+    for _ in range(500):
+        acts = np.zeros((2, 2), np.float32)
+        acts[1] = destabilising(obs[1], 66.0)
+        obs, _, term, _, _ = venv.step(acts)
+        if term[1]:
+            break
+    assert term[1]
+    obs, _, term, _, infos = venv.step(np.zeros((2, 2)))  # lane 1 runs no period
+    frames = venv.render()
+    assert len(frames) == 2 and all(f.shape == (480, 640, 3) and f.std() > 5 for f in frames)

@@ -1,384 +1,52 @@
 """The Gymnasium environment: one integrated electric drive, the action is the harmonic
 compensation voltage added to the current-loop outputs.
 
-:class:`EnvConfig` validates the ``gymnasium.make`` arguments once; :func:`setup_lane` draws an
-episode's drive and operating point and builds its start state; both are shared with the batched
-:class:`~ieds_gym.envs.vector.IEDSVectorEnv`, so a lane of the batch and this env run the same
-Python and the same kernel (:mod:`ieds_gym.envs._kernels`).
+The env is composed of the parts it shares with the batched
+:class:`~ieds_gym.envs.vector.IEDSVectorEnv`: its arguments (:mod:`ieds_gym.envs.config`),
+the lane set-up and pre-roll (:mod:`ieds_gym.envs.lanes`, a batch of one lane here), the kernel
+(:mod:`ieds_gym.envs._kernels`) and the rendering (:mod:`ieds_gym.envs.render`), so a lane of
+the batch and this env run the same Python and the same kernel.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+import inspect
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from .. import tasks as T
 from ..physics import layout as L
-from ..physics.integrate import WORK_SHAPE
-from ..physics.params import IEDSParams, ParameterError, get_preset
-from ..physics.simulator import DivergenceError, Simulator, check_operating_point
-from ..tasks.scenarios import (
-    RANDOM_SPEED_RPM,
-    RANDOM_TORQUE_NM,
-    SCENARIOS,
-    Randomization,
-    Scenario,
-    get_scenario,
-)
 from . import _kernels as K
-
-#: Named scenarios accepted by ``scenario`` (or pass a :class:`~ieds_gym.scenarios.Scenario`).
-SCENARIO_NAMES: tuple[str, ...] = (*sorted(SCENARIOS), "random")
-RENDER_MODES: tuple[str, ...] = ("rgb_array",)
-#: Defaults of the registered ids (max_episode_steps = 0.5 s / (1 x 100 us) = 5000).
-DEFAULT_EPISODE_DURATION = 0.5
-DEFAULT_ACTION_PERIOD = 1
-DEFAULT_ACTION_MODE = "dq"
-DEFAULT_MAX_VOLTAGE = 10.0
-DEFAULT_DT = 10e-6
-#: Scenario used as the template of scenario="random" (paper preset, 0.2 s pre-roll).
-RANDOM_TEMPLATE = Scenario("random", description="operating point drawn uniformly over "
-                           f"{RANDOM_SPEED_RPM} rpm x {RANDOM_TORQUE_NM} N·m")
-#: Redraws of a refused operating point / a pre-roll that failed before giving up.
-MAX_REDRAWS = 100
-RESET_OPTIONS: tuple[str, ...] = ("speed_rpm", "torque_nm")
-RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
-RENDER_HISTORY = 2000  # control periods of Te kept for render() (0.2 s)
-
-ENV_ARGS: tuple[str, ...] = (
-    "reward_mode", "scenario", "episode_duration", "action_period", "action_mode", "max_voltage",
-    "reward_weights", "params", "domain_randomization", "bearing_directions", "dt",
-    "render_mode", "record_periods")
+from .config import DEFAULTS, RENDER_MODES, EnvConfig, env_signature
+from .lanes import Lanes, check_reset_options, record_info
+from .render import TeHistory, render_frame
 
 
-def max_episode_steps(episode_duration: float = DEFAULT_EPISODE_DURATION,
-                      action_period: int = DEFAULT_ACTION_PERIOD,
-                      control_period: float = 1e-4) -> int:
-    """Agent steps in an episode: episode_duration / (action_period x control_period).
+def time_limit_conflict(env: gym.Env, n_steps: int, depth: int = 12) -> str | None:
+    """The ``max_episode_steps`` of a ``TimeLimit`` wrapping ``env`` when it is not ``n_steps``.
 
-    Pass it as ``gymnasium.make(..., max_episode_steps=...)`` when you change the duration or
-    the action period, so that the registered TimeLimit (5000 steps) does not cut the episode.
-
-    Raises:
-        ValueError: the duration is not a whole number of agent steps (nothing is rounded).
+    ``gymnasium.make(..., max_episode_steps=...)`` puts the TimeLimit outside the env, out of
+    its sight; at ``reset`` it is on the call stack (``TimeLimit.reset`` calls down to the env),
+    which is where this looks (the callers' frames, up to ``depth``).
     """
-    if not (isinstance(episode_duration, (int, float)) and not isinstance(episode_duration, bool)
-            and math.isfinite(episode_duration) and episode_duration > 0):
-        raise ValueError(f"episode_duration = {episode_duration!r} s: allowed range (0, inf) s")
-    step = action_period * control_period
-    ratio = episode_duration / step
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > 1e-9 * max(ratio, 1.0):
-        lo, hi = max(math.floor(ratio), 1) * step, max(math.ceil(ratio), 1) * step
-        raise ValueError(
-            f"episode_duration = {episode_duration!r} s is not a whole number of agent steps of "
-            f"action_period x T_s = {step:.6g} s; allowed: multiples of {step:.6g} s, e.g. "
-            f"{lo:.6g} or {hi:.6g} s")
-    return int(n)
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Validated arguments of :class:`IEDSEnv` and :class:`~ieds_gym.envs.vector.IEDSVectorEnv`.
-
-    Build it with :meth:`from_kwargs`; see :class:`IEDSEnv` for the meaning of each field.
-    """
-
-    reward_mode: str
-    scenario: Scenario  # RANDOM_TEMPLATE when scenario_name == "random"
-    scenario_name: str
-    episode_duration: float
-    action_period: int
-    action_mode: str  # tasks.ACTION_MODES
-    max_voltage: float
-    reward_weights: Mapping[str, float]
-    params: IEDSParams  # the drive before domain randomisation
-    randomization: Randomization | None
-    bearing_directions: str
-    dt: float
-    render_mode: str | None
-    record_periods: bool
-    control_period: float  # T_s, s
-    n_substeps: int  # dt per control period
-    n_steps: int  # agent steps per episode
-    n_preroll: int  # control periods pre-rolled at reset
-
-    @property
-    def n_action(self) -> int:
-        """Action length: 2 ("dq") or 12 ("harmonic")."""
-        return T.N_ACTION[self.action_mode]
-
-    @property
-    def kernel_mode(self) -> int:
-        """The kernel's action mode (``_kernels.MODE_DQ`` / ``MODE_HARMONIC``)."""
-        return K.MODE_HARMONIC if self.action_mode == "harmonic" else K.MODE_DQ
-
-    @property
-    def random_operating_point(self) -> bool:
-        return self.scenario_name == "random"
-
-    @property
-    def deterministic(self) -> bool:
-        """No draw at reset: the pre-rolled start can be cached."""
-        return self.randomization is None and not self.random_operating_point
-
-    @classmethod
-    def from_kwargs(cls, *, reward_mode: str = "torque_ripple",
-                    scenario: str | Scenario = "condition1",
-                    episode_duration: float = DEFAULT_EPISODE_DURATION,
-                    action_period: int = DEFAULT_ACTION_PERIOD,
-                    action_mode: str = DEFAULT_ACTION_MODE,
-                    max_voltage: float = DEFAULT_MAX_VOLTAGE,
-                    reward_weights: Mapping[str, float] | None = None,
-                    params: str | IEDSParams | Mapping[str, float] | None = None,
-                    domain_randomization: bool | Randomization = False,
-                    bearing_directions: str = "z", dt: float = DEFAULT_DT,
-                    render_mode: str | None = None, record_periods: bool = False,
-                    owner: str = "IEDSEnv", **unknown: Any) -> EnvConfig:
-        """Validate every argument; errors name the argument, its value and what is allowed.
-
-        Raises:
-            TypeError: unknown argument names (the message lists the allowed ones).
-            ValueError: a bad value (ParameterError, a ValueError, for physical parameters).
-        """
-        if unknown:
-            raise TypeError(f"{owner} got unknown argument(s) {sorted(unknown)}; allowed: "
-                            f"{list(ENV_ARGS)}")
-        if reward_mode not in T.REWARD_MODES:
-            raise ValueError(f"reward_mode = {reward_mode!r} is unknown; allowed: "
-                             f"{list(T.REWARD_MODES)}")
-        # scenario
-        if isinstance(scenario, Scenario):
-            sc, name = scenario, scenario.name
-        elif isinstance(scenario, str) and scenario in SCENARIO_NAMES:
-            name = scenario
-            sc = RANDOM_TEMPLATE if scenario == "random" else get_scenario(scenario)
-        else:
-            raise ValueError(f"scenario = {scenario!r} is unknown; allowed: "
-                             f"{list(SCENARIO_NAMES)} or a ieds_gym.scenarios.Scenario")
-        # drive parameters: base preset (or object), the scenario's overrides, the user's
-        if params is None:
-            prm = sc.params()
-        elif isinstance(params, str):
-            prm = get_preset(params).with_overrides(dict(sc.overrides))
-        elif isinstance(params, IEDSParams):
-            prm = params.with_overrides(dict(sc.overrides))
-        elif isinstance(params, Mapping):
-            prm = sc.params().with_overrides(dict(params))
-        else:
-            raise ValueError(f"params = {params!r}: allowed: None, a preset name, an IEDSParams "
-                             "or a dict of dotted overrides such as {'sensor.offset_a': 2.0}")
-        # time steps
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)):
-            raise ValueError(f"dt = {dt!r} s: must be a positive number of seconds")
-        sim = Simulator(prm, float(dt))  # validates dt (divides T_s, inside RK4's stability)
-        ts = prm.control.T_s
-        if isinstance(action_period, bool) or not isinstance(action_period, (int, np.integer)) \
-                or not 1 <= int(action_period) <= 100_000:
-            raise ValueError(f"action_period = {action_period!r} control periods: allowed: an "
-                             "integer in [1, 100000]")
-        action_period = int(action_period)
-        n_steps = max_episode_steps(episode_duration, action_period, ts)
-        n_pre = sc.settle / ts
-        if round(n_pre) < 1 or abs(n_pre - round(n_pre)) > 1e-9 * n_pre:
-            raise ValueError(f"scenario.settle = {sc.settle!r} s is the pre-roll at reset: "
-                             f"allowed: a whole number >= 1 of control periods T_s = {ts} s")
-        # action
-        if not isinstance(action_mode, str) or action_mode not in T.ACTION_MODES:
-            raise ValueError(f"action_mode = {action_mode!r} is unknown; allowed: "
-                             f"{list(T.ACTION_MODES)}")
-        u_max = prm.inverter.u_max
-        if isinstance(max_voltage, bool) or not isinstance(max_voltage, (int, float)) \
-                or not (math.isfinite(max_voltage) and 0.0 < max_voltage <= u_max):
-            raise ValueError(f"max_voltage = {max_voltage!r} V is outside the allowed range "
-                             f"(0, {u_max:.4g}] V (the inverter's linear range U_dc/sqrt3)")
-        # reward
-        weights = dict(T.DEFAULT_REWARD_WEIGHTS[reward_mode])
-        if reward_weights is not None:
-            if not isinstance(reward_weights, Mapping):
-                raise ValueError(f"reward_weights = {reward_weights!r}: must be a dict of term "
-                                 f"-> weight with terms from {list(T.REWARD_TERMS)}")
-            for term, wt in reward_weights.items():
-                if term not in T.REWARD_TERMS:
-                    raise ValueError(f"reward_weights has unknown term {term!r}; allowed: "
-                                     f"{list(T.REWARD_TERMS)}")
-                if isinstance(wt, bool) or not isinstance(wt, (int, float)) \
-                        or not (math.isfinite(wt) and wt >= 0):
-                    raise ValueError(f"reward_weights[{term!r}] = {wt!r}: allowed range "
-                                     "[0, inf)")
-                weights[term] = float(wt)
-        T.bearing_channel_weights(bearing_directions)  # validates
-        # randomisation
-        if domain_randomization is True:
-            rnd: Randomization | None = Randomization()
-        elif domain_randomization is False:
-            rnd = None
-        elif isinstance(domain_randomization, Randomization):
-            rnd = domain_randomization
-        else:
-            raise ValueError(f"domain_randomization = {domain_randomization!r}: allowed: True, "
-                             "False or a ieds_gym.scenarios.Randomization")
-        if rnd is not None:  # every name must exist: one trial draw at the range midpoints
-            prm.with_overrides({k: 0.5 * (lo + hi) for k, (lo, hi) in rnd.ranges.items()})
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode = {render_mode!r} is not supported; allowed: "
-                             f"{[None, *RENDER_MODES]}")
-        if not isinstance(record_periods, bool):
-            raise ValueError(f"record_periods = {record_periods!r}: allowed: True or False")
-        if name != "random":
-            check_operating_point(prm, sc.speed_rpm, sc.torque_nm)
-        return cls(reward_mode=reward_mode, scenario=sc, scenario_name=name,
-                   episode_duration=float(episode_duration), action_period=action_period,
-                   action_mode=action_mode, max_voltage=float(max_voltage),
-                   reward_weights=weights, params=prm,
-                   randomization=rnd, bearing_directions=bearing_directions, dt=float(dt),
-                   render_mode=render_mode, record_periods=record_periods, control_period=ts,
-                   n_substeps=sim.n_sub, n_steps=n_steps, n_preroll=int(round(n_pre)))
-
-    def constants(self, p: np.ndarray) -> np.ndarray:
-        """Lane constants (N_CONST,) for lowered parameters ``p``."""
-        k = np.zeros(K.N_CONST)
-        k[K.K_P:K.K_P + L.N_PARAMS] = p
-        k[K.K_VMAX] = self.max_voltage
-        w = self.reward_weights
-        k[K.K_W_TR], k[K.K_W_BF] = w["torque_ripple"], w["bearing_force"]
-        k[K.K_W_AE], k[K.K_W_FAIL] = w["action_effort"], w["failure"]
-        k[K.K_BFW:K.K_BFW + 9] = T.bearing_channel_weights(self.bearing_directions)
-        return k
-
-
-@dataclass
-class LaneSetup:
-    """An episode's start before the pre-roll: lane state, constants, ext segments."""
-
-    s: np.ndarray  # (N_LANE,)
-    k: np.ndarray  # (N_CONST,)
-    seg: np.ndarray  # (n_seg, SEG_COLS)
-    window: int
-    speed_rpm: float
-    torque_nm: float
-    overrides: dict[str, float] | None
-
-
-def check_reset_options(options: Mapping[str, Any] | None,
-                        extra: tuple[str, ...] = ()) -> dict[str, float]:
-    """Validate reset options; return the operating-point overrides they hold."""
-    if options is None:
-        return {}
-    if not isinstance(options, Mapping):
-        raise ValueError(f"options = {options!r}: must be None or a dict with keys from "
-                         f"{list(RESET_OPTIONS + extra)}")
-    bad = sorted(set(options) - set(RESET_OPTIONS) - set(extra))
-    if bad:
-        raise ValueError(f"reset options {bad} are unknown; allowed: "
-                         f"{list(RESET_OPTIONS + extra)}")
-    return {k: float(options[k]) for k in RESET_OPTIONS if k in options}
-
-
-def setup_lane(cfg: EnvConfig, rng: np.random.Generator,
-               op: Mapping[str, float] | None = None) -> LaneSetup:
-    """Draw an episode's drive and operating point from ``rng`` and build its start state.
-
-    Draw order (the seeding tree): parameter overrides (``Randomization.sample``), then the
-    operating point (scenario="random": speed, then torque, redrawn while
-    ``check_operating_point`` refuses them). The start is the simulator's static equilibrium
-    (``Simulator.reset``) at scenario time 0.
-
-    Args:
-        cfg: the env's configuration.
-        rng: the env's (or lane's) ``np_random``.
-        op: ``speed_rpm`` / ``torque_nm`` overriding the scenario's operating point.
-    """
-    overrides = cfg.randomization.sample(rng) if cfg.randomization is not None else None
-    params = cfg.params.with_overrides(overrides) if overrides else cfg.params
-    op = op or {}
-    sc = cfg.scenario
-    if cfg.random_operating_point and not ("speed_rpm" in op and "torque_nm" in op):
-        for _ in range(MAX_REDRAWS):
-            speed = float(rng.uniform(*RANDOM_SPEED_RPM))
-            torque = float(rng.uniform(*RANDOM_TORQUE_NM))
-            speed = op.get("speed_rpm", speed)
-            torque = op.get("torque_nm", torque)
-            try:
-                check_operating_point(params, speed, torque)
-                break
-            except ParameterError:
-                continue
-        else:
-            raise ParameterError(f"no admissible operating point in {MAX_REDRAWS} draws over "
-                                 f"{RANDOM_SPEED_RPM} rpm x {RANDOM_TORQUE_NM} N·m")
-    else:
-        speed = op.get("speed_rpm", sc.speed_rpm)
-        torque = op.get("torque_nm", sc.torque_nm)
-    sim = Simulator(params, cfg.dt)
-    sim.reset(speed, torque)  # validates the operating point
-    window = T.moving_mean_window(params.motor.pole_pairs, speed, cfg.control_period)
-    s = np.zeros(K.N_LANE)
-    s[K.S_X:K.S_X + L.N_STATE] = sim.x
-    s[K.S_C:K.S_C + L.N_CTRL] = sim.c
-    s[K.S_W] = window
-    # external torque: steady body load plus the scenario's load steps, as segments
-    if sc.load_steps:
-        n = cfg.n_preroll + cfg.n_steps * cfg.action_period + 1
-        t = np.arange(n) * cfg.control_period
-        ext = sim.base_ext + sc.external_torque(sim.p, t)
-        starts = np.concatenate([[0], 1 + np.flatnonzero(np.any(ext[1:] != ext[:-1], axis=1))])
-        seg = np.empty((len(starts), K.SEG_COLS))
-        seg[:, 0] = starts
-        seg[:, 1:] = ext[starts]
-    else:
-        seg = np.empty((1, K.SEG_COLS))
-        seg[0, 0] = 0.0
-        seg[0, 1:] = sim.base_ext
-    s[K.S_NSEG] = len(seg)
-    return LaneSetup(s, cfg.constants(sim.p), seg, window, speed, torque, overrides)
-
-
-def record_info(r: list[float]) -> dict[str, Any]:
-    """The physical part of ``info`` from one record row (layout.R_*, as a list of floats)."""
-    return {
-        "Te": r[L.R_TE], "Te_est": r[L.R_TE_EST], "i_d": r[L.R_ID], "i_q": r[L.R_IQ],
-        "F_mesh1": r[L.R_FM1], "F_mesh2": r[L.R_FM2],
-        "F_bearing": np.array(r[L.R_FB0:L.R_FB0 + 9]).reshape(3, 3),
-        "speed_rpm": r[L.R_SPEED] * RAD_S_TO_RPM, "t": r[L.R_T],
-    }
-
-
-def render_frame(te: np.ndarray, control_period: float, speed_rpm: float, pole_pairs: int,
-                 title: str) -> np.ndarray:
-    """An RGB frame (H, W, 3) uint8: the recent Te trace and its amplitude spectrum."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg  # imported here: optional
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6.4, 4.8), dpi=100)
-    canvas = FigureCanvasAgg(fig)
-    ax1, ax2 = fig.subplots(2, 1)
-    n = len(te)
-    t_ms = np.arange(n) * control_period * 1e3
-    ax1.plot(t_ms, te, lw=0.8)
-    ax1.set_xlabel("time in the window (ms)")
-    ax1.set_ylabel("Te (N·m)")
-    ax1.set_title(title, fontsize=9)
-    if n >= 8:
-        win = np.hanning(n)
-        amp = 2.0 * np.abs(np.fft.rfft((te - te.mean()) * win)) / win.sum()
-        f = np.fft.rfftfreq(n, control_period)
-        keep = f <= 1500.0
-        ax2.plot(f[keep], amp[keep], lw=0.8)
-        fs = pole_pairs * speed_rpm / 60.0
-        for h in (1, 6, 12):
-            ax2.axvline(h * fs, color="0.6", ls=":", lw=0.8)
-    ax2.set_xlabel("frequency (Hz); dotted: 1, 6, 12 x f_s")
-    ax2.set_ylabel("|Te| line (N·m)")
-    fig.tight_layout()
-    canvas.draw()
-    return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
+    frame = inspect.currentframe()
+    try:
+        for _ in range(depth):
+            frame = frame.f_back if frame is not None else None
+            if frame is None:
+                return None
+            w = frame.f_locals.get("self")
+            if isinstance(w, gym.wrappers.TimeLimit) and w.unwrapped is env:
+                n = w._max_episode_steps
+                return None if n == n_steps else str(n)
+        return None
+    finally:
+        del frame
 
 
 class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -542,13 +210,13 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
        `params.control.abort_current_factor x` peak-torque current (2 x 654.8 = 1309.5 A for
        the paper preset). `info["diverged"] = True`, `info["termination_reason"]` gives
        `layout.STATUS_TEXT[status]`; the observation is the last finite one.
-    2. Truncation: the episode has run `episode_duration` (default 0.5 s = 5000 steps). The
-       env truncates itself at its own limit, and the ids are registered with
-       `max_episode_steps = 5000` (TimeLimit), matching the defaults. When you lengthen the
-       episode or change `action_period`, pass the matching
-       `max_episode_steps=ieds_gym.envs.max_episode_steps(duration, action_period)` (or -1 to
-       rely on the env's own limit) to `gymnasium.make`, otherwise the registered TimeLimit
-       cuts at 5000 steps.
+    2. Truncation: the episode has run `episode_duration`, i.e.
+       `ieds_gym.envs.max_episode_steps(episode_duration, action_period)` agent steps (default
+       0.5 s = 5000 steps). `episode_duration` and `action_period` are the one source of the
+       episode length: the env truncates itself, the ids register no fixed TimeLimit, and
+       `env.spec.max_episode_steps` reports the env's own length. A `max_episode_steps` given
+       to `gymnasium.make` or `make_vec` must equal it (else `ValueError`, at `make_vec` or
+       at the first `reset`); `-1` (no TimeLimit) is always accepted.
 
     `info` at every step (and at reset): `Te`, `Te_est` (N·m; true torque and the estimate
     from sampled currents), `i_d`, `i_q` (true currents, A), `F_mesh1`, `F_mesh2` (dynamic
@@ -588,8 +256,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     - `scenario`: "condition1" (1000 rpm, 10 N·m), "condition2" (plus the 10 -> 30 N·m shock at
       0.5-0.6 s), "sensor_offset" (plus a 5 A phase-A sensor offset), "random", or a
       `scenarios.Scenario`.
-    - `episode_duration`: a whole number of agent steps (else `ValueError`); see Episode End
-      for the registered TimeLimit.
+    - `episode_duration`: a whole number of agent steps (else `ValueError`); it sets the
+      episode length (Episode End).
     - `action_period`: control periods (100 µs) per agent step, in [1, 100000]; 1 = the agent
       acts at 10 kHz.
     - `action_mode`: "dq" (the d-q voltage) or "harmonic" (its Fourier coefficients of
@@ -607,7 +275,10 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     - `render_mode`: "rgb_array" (recent Te trace and spectrum, (480, 640, 3) uint8) or None.
     - `record_periods`: add `info["records"]`, the per-period records of the step.
 
-    Unknown arguments raise `TypeError`, bad values `ValueError`; both list what is allowed.
+    The list of arguments with their defaults is `ieds_gym.envs.EnvArgs` (the signature of
+    this class is built from it). Unknown arguments raise `TypeError` in Python's own words
+    (`IEDSEnv.__init__() got an unexpected keyword argument 'name'`), followed by the allowed
+    names; bad values raise `ValueError`, naming what is allowed.
 
     ## Vectorized environment
 
@@ -627,52 +298,46 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 10,
-                                "control_period": 1e-4, "dt": DEFAULT_DT,
+                                "control_period": 1e-4, "dt": DEFAULTS.dt,
                                 "agent_period": 1e-4}
 
-    def __init__(self, reward_mode: str = "torque_ripple",
-                 scenario: str | Scenario = "condition1",
-                 episode_duration: float = DEFAULT_EPISODE_DURATION,
-                 action_period: int = DEFAULT_ACTION_PERIOD,
-                 action_mode: str = DEFAULT_ACTION_MODE,
-                 max_voltage: float = DEFAULT_MAX_VOLTAGE,
-                 reward_weights: Mapping[str, float] | None = None,
-                 params: str | IEDSParams | Mapping[str, float] | None = None,
-                 domain_randomization: bool | Randomization = False,
-                 bearing_directions: str = "z", dt: float = DEFAULT_DT,
-                 render_mode: str | None = None, record_periods: bool = False,
-                 **kwargs: Any):
+    def __init__(self, **kwargs: Any):
         """See the class docstring for every argument (units, defaults, allowed values)."""
-        self.config = EnvConfig.from_kwargs(
-            reward_mode=reward_mode, scenario=scenario, episode_duration=episode_duration,
-            action_period=action_period, action_mode=action_mode, max_voltage=max_voltage,
-            reward_weights=reward_weights,
-            params=params, domain_randomization=domain_randomization,
-            bearing_directions=bearing_directions, dt=dt, render_mode=render_mode,
-            record_periods=record_periods, owner=type(self).__name__, **kwargs)
-        cfg = self.config
-        self.render_mode = render_mode
+        self.config = cfg = EnvConfig.from_kwargs(owner=type(self).__name__, **kwargs)
+        self.render_mode = cfg.render_mode
         self.metadata = {**type(self).metadata, "control_period": cfg.control_period,
                          "dt": cfg.dt, "agent_period": cfg.action_period * cfg.control_period}
         self.action_space = spaces.Box(-1.0, 1.0, (cfg.n_action,), np.float32)
         self.observation_space = spaces.Box(T.OBS_LOW, T.OBS_HIGH, dtype=np.float32)
         self.max_episode_steps = cfg.n_steps
         self._a = np.zeros(cfg.n_action)
-        self._zero_a = np.zeros(2)
-        self._s = np.zeros(K.N_LANE)
-        self._k = np.zeros(K.N_CONST)
-        self._work = np.zeros(WORK_SHAPE)
-        self._buf = np.zeros((K.N_CH, 1))
-        self._seg = np.zeros((1, K.SEG_COLS))
-        self._rec = np.zeros((cfg.action_period, L.N_REC))
-        self._obs = np.zeros(T.N_OBS, np.float32)
-        self._out = np.zeros(K.N_OUT)
-        self._cache: tuple | None = None
+        self._lanes = Lanes(cfg, 1)
+        self._views()
         self._elapsed = 0
         self._needs_reset = True
-        self._op = (float("nan"), float("nan"))
-        self._hist = np.zeros(RENDER_HISTORY) if render_mode is not None else None
-        self._hist_n = 0
+        self._limit_checked = False
+        self._hist = TeHistory(1) if cfg.render_mode is not None else None
+
+    __init__.__signature__ = env_signature()  # type: ignore[attr-defined]
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The registration spec, with ``max_episode_steps`` the env's own episode length."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = None if value is None else replace(
+            value, max_episode_steps=self.max_episode_steps)
+
+    _spec: EnvSpec | None = None
+
+    def _views(self) -> None:
+        """Row views of the lane arrays for the kernel (taken again when they grow)."""
+        ln = self._lanes
+        self._v = (ln.S[0], ln.K[0], ln.WORK[0], ln.BUF[0], ln.SEG[0], ln.REC[0])
+        self._obs = ln.OBS[0]
+        self._out = ln.OUT[0]
 
     # ------------------------------------------------------------------------ reset ---
     def reset(self, *, seed: int | None = None,
@@ -682,57 +347,37 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         Args:
             seed: reseeds ``np_random`` when given; None continues its stream.
             options: ``{"speed_rpm": rpm, "torque_nm": N·m}`` overrides the operating point.
+
+        Raises:
+            ValueError: a bad option, or (first reset) a TimeLimit around the env whose
+                ``max_episode_steps`` contradicts the env's own episode length.
         """
         super().reset(seed=seed)
+        if not self._limit_checked:
+            bad = time_limit_conflict(self, self.max_episode_steps)
+            if bad is not None:
+                cfg = self.config
+                raise ValueError(
+                    f"max_episode_steps = {bad} contradicts episode_duration = "
+                    f"{cfg.episode_duration:g} s / (action_period = {cfg.action_period} x "
+                    f"{cfg.control_period:g} s) = {cfg.n_steps} steps: the env truncates at "
+                    f"its own length; leave max_episode_steps out or pass {cfg.n_steps}")
+            self._limit_checked = True
         op = check_reset_options(options)
-        cfg = self.config
-        if cfg.deterministic and not op and self._cache is not None:
-            s, buf, seg, k, obs, info, self._op = self._cache
-            self._s[:] = s
-            self._k = k
-            self._seg = seg
-            if self._buf.shape != buf.shape:
-                self._buf = np.zeros_like(buf)
-            self._buf[:] = buf
-            self._obs[:] = obs
-            info = _copy_info(info)
-        else:
-            info = self._fresh_start(op)
-            if cfg.deterministic and not op:
-                self._cache = (self._s.copy(), self._buf.copy(), self._seg, self._k,
-                               self._obs.copy(), _copy_info(info), self._op)
+        ln = self._lanes
+        ln.start([0], [self.np_random], op)
+        self._views()
         self._elapsed = 0
         self._needs_reset = False
-        self._hist_n = 0
-        return self._obs.copy(), info
-
-    def _fresh_start(self, op: dict[str, float]) -> dict[str, Any]:
-        cfg = self.config
-        for _ in range(MAX_REDRAWS):
-            ls = setup_lane(cfg, self.np_random, op)
-            self._s[:] = ls.s
-            self._k = ls.k
-            self._seg = ls.seg
-            self._buf = np.zeros((K.N_CH, ls.window))
-            st = K.lane_step(self._s, self._k, self._work, self._buf, self._seg, self._rec,
-                             self._zero_a, K.MODE_DQ, cfg.n_preroll, self._obs, self._out)
-            if st == L.ST_OK:
-                break
-            if cfg.deterministic or op:
-                raise DivergenceError(
-                    f"the pre-roll of scenario {cfg.scenario_name!r} failed: "
-                    f"{L.STATUS_TEXT[st]}", self._rec.copy(), st)
-        else:
-            raise DivergenceError(f"{MAX_REDRAWS} drawn drives all failed in the pre-roll",
-                                  self._rec.copy(), st)
-        self._op = (ls.speed_rpm, ls.torque_nm)
-        info = record_info(self._rec[int(self._out[K.Q_LAST])].tolist())
+        if self._hist is not None:
+            self._hist.clear(0)
+        info = record_info(ln.REC[0, int(ln.OUT[0, K.Q_LAST])].tolist())
         info["diverged"] = False
-        info["speed_ref_rpm"] = ls.speed_rpm
-        info["load_torque_nm"] = ls.torque_nm
-        if ls.overrides is not None:
-            info["randomization"] = dict(ls.overrides)
-        return info
+        info["speed_ref_rpm"] = float(ln.ops[0, 0])
+        info["load_torque_nm"] = float(ln.ops[0, 1])
+        if ln.overrides[0] is not None:
+            info["randomization"] = dict(ln.overrides[0])
+        return self._obs.copy(), info
 
     # ------------------------------------------------------------------------- step ---
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -758,11 +403,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         a[:] = action
         if not K.all_finite(a):
             raise ValueError(f"action must be finite; got {action!r}")
-        st = K.lane_step(self._s, self._k, self._work, self._buf, self._seg, self._rec, a,
-                         cfg.kernel_mode, cfg.action_period, self._obs, self._out)
+        s, k, work, buf, seg, rec = self._v
+        st = K.lane_step(s, k, work, buf, seg, rec, a, cfg.kernel_mode, cfg.action_period,
+                         self._obs, self._out)
         self._elapsed += 1
         o = self._out.tolist()
-        rec = self._rec
         info = record_info(rec[int(o[K.Q_LAST])].tolist())
         info["diverged"] = st != L.ST_OK
         info["reward_terms"] = {"torque_ripple": o[K.Q_TR], "bearing_force": o[K.Q_BF],
@@ -771,46 +416,28 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         if terminated:
             info["termination_reason"] = L.STATUS_TEXT[st]
             self._needs_reset = True
-        if self.config.record_periods:
+        if cfg.record_periods:
             info["records"] = rec.copy()
         if self._hist is not None:
-            self._push_history(rec[:int(o[K.Q_NDONE]), L.R_TE])
-        return (self._obs.copy(), o[K.Q_REWARD], terminated,
-                self._elapsed >= self.config.n_steps, info)
+            self._hist.push(0, rec[:int(o[K.Q_NDONE]), L.R_TE])
+        return (self._obs.copy(), o[K.Q_REWARD], terminated, self._elapsed >= cfg.n_steps,
+                info)
 
     # ----------------------------------------------------------------------- render ---
-    def _push_history(self, te: np.ndarray) -> None:
-        h = self._hist
-        n = len(te)
-        if n >= len(h):
-            h[:] = te[-len(h):]
-        else:
-            h[:-n] = h[n:]
-            h[-n:] = te
-        self._hist_n = min(self._hist_n + n, len(h))
-
     def render(self) -> np.ndarray | None:
         """render_mode="rgb_array": the recent Te trace (up to 0.2 s) and its spectrum,
         (480, 640, 3) uint8; render_mode=None: None."""
-        if self.render_mode is None:
+        if self._hist is None:
             return None
-        te = self._hist[len(self._hist) - self._hist_n:]
         cfg = self.config
-        return render_frame(te, cfg.control_period, self._op[0], cfg.params.motor.pole_pairs,
+        speed, torque = self._lanes.ops[0]
+        return render_frame(self._hist.recent(0), cfg.control_period, float(speed),
+                            cfg.params.motor.pole_pairs,
                             f"{self.spec.id if self.spec else 'IEDSEnv'}: {cfg.scenario_name}, "
-                            f"{self._op[0]:.0f} rpm, {self._op[1]:.1f} N·m")
+                            f"{speed:.0f} rpm, {torque:.1f} N·m")
 
     def __repr__(self) -> str:
         return f"<IEDSEnv {self.config.reward_mode} {self.config.scenario_name}>"
 
 
-def _copy_info(info: dict[str, Any]) -> dict[str, Any]:
-    out = dict(info)
-    out["F_bearing"] = info["F_bearing"].copy()
-    if "randomization" in info:
-        out["randomization"] = dict(info["randomization"])
-    return out
-
-
-__all__ = ["ENV_ARGS", "SCENARIO_NAMES", "EnvConfig", "IEDSEnv", "LaneSetup",
-           "max_episode_steps", "record_info", "render_frame", "setup_lane"]
+__all__ = ["IEDSEnv", "time_limit_conflict"]

@@ -1,12 +1,13 @@
 """The batched environment: N drives stepped in one numba call (prange) per step.
 
-Every lane runs the same Python set-up (:func:`~ieds_gym.envs.drive_env.setup_lane`) and the same
-kernel (:func:`~ieds_gym.envs._kernels.lane_step`) as :class:`~ieds_gym.envs.drive_env.IEDSEnv`,
-so lane i equals a single env seeded like it, step for step and bit for bit.
+Every lane runs the same start path (:class:`~ieds_gym.envs.lanes.Lanes`) and the same kernel
+(:func:`~ieds_gym.envs._kernels.lane_step`) as :class:`~ieds_gym.envs.drive_env.IEDSEnv`, so
+lane i equals a single env seeded like it, step for step and bit for bit.
 """
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -18,20 +19,10 @@ from gymnasium.vector.utils import batch_space
 
 from .. import tasks as T
 from ..physics import layout as L
-from ..physics.integrate import WORK_SHAPE
-from ..physics.simulator import DivergenceError
 from . import _kernels as K
-from .drive_env import (
-    MAX_REDRAWS,
-    RAD_S_TO_RPM,
-    RENDER_HISTORY,
-    RENDER_MODES,
-    EnvConfig,
-    LaneSetup,
-    check_reset_options,
-    render_frame,
-    setup_lane,
-)
+from .config import RENDER_MODES, EnvConfig, env_signature
+from .lanes import RAD_S_TO_RPM, Lanes, check_reset_options
+from .render import TeHistory, render_frame
 
 # (info key, record column) of the scalar physical signals
 _PHYS_COLS = (("Te", L.R_TE), ("Te_est", L.R_TE_EST), ("i_d", L.R_ID), ("i_q", L.R_IQ),
@@ -66,9 +57,8 @@ class IEDSVectorEnv(VectorEnv):
 
     Args:
         num_envs: number of drives N >= 1.
-        max_episode_steps: time limit in agent steps (``gymnasium.make_vec`` passes the
-            registered 5000); the lanes truncate at min(this, the env's own episode length).
-            None: the env's own length only.
+        max_episode_steps: None (the env's own episode length, from ``episode_duration`` and
+            ``action_period``) or that same number; any other value raises ``ValueError``.
         autoreset_mode: an ``AutoresetMode`` or its value ("NextStep", "SameStep",
             "Disabled").
         **env_kwargs: the arguments of ``IEDSEnv`` (reward_mode, scenario, episode_duration,
@@ -85,6 +75,7 @@ class IEDSVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, *, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **env_kwargs: Any):
+        """See the class docstring (and ``IEDSEnv``'s for the env arguments)."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
                 or num_envs < 1:
             raise ValueError(f"num_envs = {num_envs!r}: allowed: an integer >= 1")
@@ -96,14 +87,17 @@ class IEDSVectorEnv(VectorEnv):
         self.config = cfg = EnvConfig.from_kwargs(owner=type(self).__name__, **env_kwargs)
         if max_episode_steps is not None and (
                 isinstance(max_episode_steps, bool)
-                or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps = {max_episode_steps!r}: allowed: None or an "
-                             "integer >= 1")
+                or not isinstance(max_episode_steps, (int, np.integer))
+                or max_episode_steps != cfg.n_steps):
+            raise ValueError(
+                f"max_episode_steps = {max_episode_steps!r} contradicts episode_duration = "
+                f"{cfg.episode_duration:g} s / (action_period = {cfg.action_period} x "
+                f"{cfg.control_period:g} s) = {cfg.n_steps} steps: the env truncates at its "
+                f"own length; leave max_episode_steps out or pass {cfg.n_steps}")
         n = int(num_envs)
         self.num_envs = n
         self.autoreset_mode = mode
-        self.max_episode_steps = cfg.n_steps if max_episode_steps is None else \
-            min(cfg.n_steps, int(max_episode_steps))
+        self.max_episode_steps = cfg.n_steps
         self.render_mode = cfg.render_mode
         self.metadata = {**type(self).metadata, "autoreset_mode": mode,
                          "control_period": cfg.control_period, "dt": cfg.dt,
@@ -112,28 +106,23 @@ class IEDSVectorEnv(VectorEnv):
         self.single_observation_space = spaces.Box(T.OBS_LOW, T.OBS_HIGH, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
-        ap = cfg.action_period
-        self._S = np.zeros((n, K.N_LANE))
-        self._K = np.zeros((n, K.N_CONST))
-        self._WORK = np.zeros((n, *WORK_SHAPE))
-        self._BUF = np.zeros((n, K.N_CH, 1))
-        self._SEG = np.zeros((n, 1, K.SEG_COLS))
-        self._REC = np.zeros((n, ap, L.N_REC))
-        self._OBS = np.zeros((n, T.N_OBS), np.float32)
-        self._OUT = np.zeros((n, K.N_OUT))
-        self._ZERO_A = np.zeros((n, 2))
+        self._ln = Lanes(cfg, n)
         self._TRUE = np.ones(n, bool)
         self._FALSE = np.zeros(n, bool)
         self._lanes = np.arange(n)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._elapsed = np.zeros(n, np.int64)
         self._autoreset = np.zeros(n, bool)
-        self._ops = np.full((n, 2), np.nan)
-        self._overrides: list[dict[str, float] | None] = [None] * n
-        self._cache: tuple | None = None
         self._started = False
-        self._hist = np.zeros((n, RENDER_HISTORY)) if cfg.render_mode is not None else None
-        self._hist_n = np.zeros(n, np.int64)
+        self._hist = TeHistory(n) if cfg.render_mode is not None else None
+
+    __init__.__signature__ = env_signature(  # type: ignore[attr-defined]
+        inspect.Parameter("num_envs", inspect.Parameter.POSITIONAL_OR_KEYWORD, default=1,
+                          annotation="int"),
+        inspect.Parameter("max_episode_steps", inspect.Parameter.KEYWORD_ONLY, default=None,
+                          annotation="int | None"),
+        inspect.Parameter("autoreset_mode", inspect.Parameter.KEYWORD_ONLY,
+                          default=AutoresetMode.NEXT_STEP, annotation="AutoresetMode | str"))
 
     # ------------------------------------------------------------------------ reset ---
     def _lane_seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
@@ -184,89 +173,18 @@ class IEDSVectorEnv(VectorEnv):
         reset_mask[lanes] = True
         self._reset_lanes(lanes, op)
         self._started = True
-        rows = self._REC[self._lanes, self._OUT[:, K.Q_LAST].astype(np.intp)]
+        rows = self._ln.REC[self._lanes, self._ln.OUT[:, K.Q_LAST].astype(np.intp)]
         infos = self._infos(rows, reset_mask, np.zeros(self.num_envs, bool), reset_mask,
-                            self._OUT, None)
-        return self._OBS.copy(), infos
-
-    def _load(self, i: int, ls: LaneSetup) -> None:
-        if ls.window > self._BUF.shape[2]:
-            grown = np.zeros((self.num_envs, K.N_CH, ls.window))
-            grown[:, :, :self._BUF.shape[2]] = self._BUF
-            self._BUF = grown
-        if len(ls.seg) > self._SEG.shape[1]:
-            grown = np.zeros((self.num_envs, len(ls.seg), K.SEG_COLS))
-            grown[:, :self._SEG.shape[1]] = self._SEG
-            self._SEG = grown
-        self._S[i] = ls.s
-        self._K[i] = ls.k
-        self._SEG[i, :len(ls.seg)] = ls.seg
-        self._BUF[i] = 0.0
-        self._ops[i] = (ls.speed_rpm, ls.torque_nm)
-        self._overrides[i] = ls.overrides
-
-    def _preroll(self, lanes: np.ndarray) -> None:
-        active = np.zeros(self.num_envs, bool)
-        active[lanes] = True
-        K.batch_step(self._S, self._K, self._WORK, self._BUF, self._SEG, self._REC, self._ZERO_A,
-                     K.MODE_DQ, self.config.n_preroll, active, self._OBS, self._OUT)
+                            self._ln.OUT, None)
+        return self._ln.OBS.copy(), infos
 
     def _reset_lanes(self, lanes: np.ndarray, op: Mapping[str, float]) -> None:
-        """Start new episodes in ``lanes``: set-up and pre-roll, or the cached start."""
-        cfg = self.config
-        if len(lanes) == 0:
-            return
-        if cfg.deterministic and not op:
-            if self._cache is None:
-                i = int(lanes[0])
-                self._load(i, setup_lane(cfg, self._rngs[i], op))
-                self._preroll(np.array([i]))
-                st = int(self._OUT[i, K.Q_STATUS])
-                if st != L.ST_OK:
-                    raise DivergenceError(f"the pre-roll of scenario {cfg.scenario_name!r} "
-                                          f"failed: {L.STATUS_TEXT[st]}", self._REC[i].copy(), st)
-                w = int(self._S[i, K.S_W])
-                nseg = int(self._S[i, K.S_NSEG])
-                self._cache = (self._S[i].copy(), self._BUF[i, :, :w].copy(),
-                               self._SEG[i, :nseg].copy(), self._K[i].copy(),
-                               self._OBS[i].copy(), self._REC[i].copy(), self._OUT[i].copy(),
-                               self._ops[i].copy())
-            s, buf, seg, k, obs, rec, out, op0 = self._cache
-            if buf.shape[1] > self._BUF.shape[2] or len(seg) > self._SEG.shape[1]:
-                raise AssertionError("cache larger than the lane buffers")  # pragma: no cover
-            self._S[lanes] = s
-            self._BUF[lanes, :, :buf.shape[1]] = buf
-            self._SEG[lanes, :len(seg)] = seg
-            self._K[lanes] = k
-            self._OBS[lanes] = obs
-            self._REC[lanes] = rec
-            self._OUT[lanes] = out
-            self._ops[lanes] = op0
-            for i in lanes:
-                self._overrides[i] = None
-        else:
-            for i in lanes:
-                self._load(int(i), setup_lane(cfg, self._rngs[i], op))
-            pending = np.asarray(lanes)
-            for _ in range(MAX_REDRAWS):
-                self._preroll(pending)
-                failed = pending[self._OUT[pending, K.Q_STATUS] != L.ST_OK]
-                if len(failed) == 0:
-                    break
-                if cfg.deterministic or op:
-                    st = int(self._OUT[failed[0], K.Q_STATUS])
-                    raise DivergenceError(f"the pre-roll of scenario {cfg.scenario_name!r} "
-                                          f"failed: {L.STATUS_TEXT[st]}",
-                                          self._REC[failed[0]].copy(), st)
-                for i in failed:
-                    self._load(int(i), setup_lane(cfg, self._rngs[i], op))
-                pending = failed
-            else:
-                raise DivergenceError(f"{MAX_REDRAWS} drawn drives all failed in the pre-roll",
-                                      self._REC[pending[0]].copy(), L.ST_NONFINITE)
+        """Start new episodes in ``lanes`` (:meth:`Lanes.start`) and clear their counters."""
+        self._ln.start(lanes, self._rngs, op)
         self._elapsed[lanes] = 0
         self._autoreset[lanes] = False
-        self._hist_n[lanes] = 0
+        if self._hist is not None:
+            self._hist.clear(lanes)
 
     # ------------------------------------------------------------------------- info ---
     def _infos(self, rows: np.ndarray, phys: np.ndarray, stepped: np.ndarray,
@@ -320,20 +238,20 @@ class IEDSVectorEnv(VectorEnv):
                 infos["_records"] = stepped
         n_reset = np.count_nonzero(reset)
         if n_reset:
-            ops = self._ops.copy()
+            ops = self._ln.ops.copy()
             if n_reset < n:
                 ops[~reset] = 0.0
             infos["speed_ref_rpm"] = ops[:, 0]
             infos["_speed_ref_rpm"] = reset
             infos["load_torque_nm"] = ops[:, 1]
             infos["_load_torque_nm"] = reset
-            rnd = reset & np.array([o is not None for o in self._overrides])
+            rnd = reset & np.array([o is not None for o in self._ln.overrides])
             if rnd.any():
-                names = next(o for o in self._overrides if o is not None).keys()
+                names = next(o for o in self._ln.overrides if o is not None).keys()
                 sub: dict[str, Any] = {}
                 for name in names:
                     sub[name] = np.array([o[name] if o is not None and rnd[i] else 0.0
-                                          for i, o in enumerate(self._overrides)])
+                                          for i, o in enumerate(self._ln.overrides)])
                     sub["_" + name] = rnd
                 infos["randomization"] = sub
                 infos["_randomization"] = rnd
@@ -378,9 +296,10 @@ class IEDSVectorEnv(VectorEnv):
         else:
             reset_now = self._FALSE.copy()
             active = self._TRUE.copy()
-        K.batch_step(self._S, self._K, self._WORK, self._BUF, self._SEG, self._REC, a,
-                     cfg.kernel_mode, cfg.action_period, active, self._OBS, self._OUT)
-        out = self._OUT
+        ln = self._ln
+        K.batch_step(ln.S, ln.K, ln.WORK, ln.BUF, ln.SEG, ln.REC, a,
+                     cfg.kernel_mode, cfg.action_period, active, self._ln.OBS, self._ln.OUT)
+        out = self._ln.OUT
         status = out[:, K.Q_STATUS]
         rewards = out[:, K.Q_REWARD].copy()
         if n_reset:
@@ -393,10 +312,10 @@ class IEDSVectorEnv(VectorEnv):
             terminated = status != L.ST_OK
             truncated = self._elapsed >= self.max_episode_steps
         if cfg.action_period == 1:
-            rows = self._REC[:, 0, :].copy()
+            rows = self._ln.REC[:, 0, :].copy()
         else:
-            rows = self._REC[self._lanes, out[:, K.Q_LAST].astype(np.intp)]
-        records = self._REC.copy() if cfg.record_periods else None
+            rows = self._ln.REC[self._lanes, out[:, K.Q_LAST].astype(np.intp)]
+        records = self._ln.REC.copy() if cfg.record_periods else None
         if self._hist is not None:
             self._push_history(active)
         done = terminated | truncated
@@ -404,12 +323,12 @@ class IEDSVectorEnv(VectorEnv):
             out_step = out.copy()
             final_obs = np.full(n, None, dtype=object)
             for i in np.flatnonzero(done):
-                final_obs[i] = self._OBS[i].copy()
+                final_obs[i] = self._ln.OBS[i].copy()
             final_info = self._infos(rows.copy(), done, done, self._FALSE.copy(), out_step,
                                      records.copy() if records is not None else None)
             lanes = np.flatnonzero(done)
             self._reset_lanes(lanes, {})
-            rows[lanes] = self._REC[lanes, self._OUT[lanes, K.Q_LAST].astype(np.intp)]
+            rows[lanes] = self._ln.REC[lanes, self._ln.OUT[lanes, K.Q_LAST].astype(np.intp)]
             infos = self._infos(rows, self._TRUE.copy(), active & ~done, done, out_step, records)
             infos["final_obs"] = final_obs
             infos["_final_obs"] = done.copy()
@@ -419,34 +338,27 @@ class IEDSVectorEnv(VectorEnv):
             infos = self._infos(rows, self._TRUE.copy(), active, reset_now, out, records)
             if mode is AutoresetMode.NEXT_STEP:
                 self._autoreset = done
-        return self._OBS.copy(), rewards, terminated, truncated, infos
+        return self._ln.OBS.copy(), rewards, terminated, truncated, infos
 
     # ----------------------------------------------------------------------- render ---
     def _push_history(self, active: np.ndarray) -> None:
-        te = self._REC[:, :, L.R_TE]
-        h = self._hist
+        te = self._ln.REC[:, :, L.R_TE]
         for i in np.flatnonzero(active):
-            nd = int(self._OUT[i, K.Q_NDONE])
-            if nd >= h.shape[1]:
-                h[i] = te[i, nd - h.shape[1]:nd]
-            else:
-                h[i, :-nd] = h[i, nd:]
-                h[i, -nd:] = te[i, :nd]
-            self._hist_n[i] = min(self._hist_n[i] + nd, h.shape[1])
+            self._hist.push(i, te[i, :int(self._ln.OUT[i, K.Q_NDONE])])
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """render_mode="rgb_array": one (480, 640, 3) uint8 frame per lane (recent Te trace and
         its spectrum); render_mode=None: None."""
-        if self.render_mode is None:
+        if self._hist is None:
             return None
         cfg = self.config
+        ops = self._ln.ops
         frames = []
         for i in range(self.num_envs):
-            te = self._hist[i, self._hist.shape[1] - self._hist_n[i]:]
-            frames.append(render_frame(te, cfg.control_period, float(self._ops[i, 0]),
-                                       cfg.params.motor.pole_pairs,
-                                       f"lane {i}: {cfg.scenario_name}, {self._ops[i, 0]:.0f} "
-                                       f"rpm, {self._ops[i, 1]:.1f} N·m"))
+            frames.append(render_frame(self._hist.recent(i), cfg.control_period,
+                                       float(ops[i, 0]), cfg.params.motor.pole_pairs,
+                                       f"lane {i}: {cfg.scenario_name}, {ops[i, 0]:.0f} "
+                                       f"rpm, {ops[i, 1]:.1f} N·m"))
         return tuple(frames)
 
     def __repr__(self) -> str:

@@ -1,0 +1,267 @@
+"""Lane set-up shared by the single and the batched env: one start path for both.
+
+An episode starts in four steps, the same for :class:`~ieds_gym.envs.drive_env.IEDSEnv` (one
+lane) and :class:`~ieds_gym.envs.vector.IEDSVectorEnv` (N lanes): :func:`setup_lane` draws the
+drive and operating point and builds the equilibrium start; :class:`Lanes` loads it into the
+lane arrays, pre-rolls it with zero compensation in the kernel
+(:func:`~ieds_gym.envs._kernels.batch_step`), redraws the lanes whose pre-roll failed and,
+for a deterministic scenario, caches the pre-rolled start once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import tasks as T
+from ..physics import layout as L
+from ..physics.control import sample_into
+from ..physics.equilibrium import equilibrium, load_torque_at_body
+from ..physics.integrate import WORK_SHAPE
+from ..physics.params import ParameterError
+from ..physics.simulator import RPM, DivergenceError, check_operating_point
+from ..tasks.scenarios import RANDOM_SPEED_RPM, RANDOM_TORQUE_NM
+from . import _kernels as K
+from .config import EnvConfig
+
+#: Redraws of a refused operating point / a pre-roll that failed before giving up.
+MAX_REDRAWS = 100
+RESET_OPTIONS: tuple[str, ...] = ("speed_rpm", "torque_nm")
+RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+
+
+def start_state(p: np.ndarray, speed_rpm: float, torque_nm: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The static equilibrium at (speed, motor torque), as ``Simulator.reset`` starts it.
+
+    Args:
+        p: lowered parameters (layout.P_*).
+        speed_rpm: rotor speed, rpm.
+        torque_nm: motor-side load torque, N·m (it acts at the vehicle body).
+
+    Returns:
+        ``(x (N_STATE,), c (N_CTRL,) with the first sample taken, base_ext (N_EXT,))``.
+    """
+    x, c = equilibrium(p, speed_rpm * RPM, torque_nm, 0.0)
+    sample_into(x, c, p)
+    base_ext = np.zeros(L.N_EXT)
+    base_ext[7] = -load_torque_at_body(p, torque_nm)
+    return x, c, base_ext
+
+
+@dataclass
+class LaneSetup:
+    """An episode's start before the pre-roll: lane state, constants, ext segments."""
+
+    s: np.ndarray  # (N_LANE,)
+    k: np.ndarray  # (N_CONST,)
+    seg: np.ndarray  # (n_seg, SEG_COLS)
+    window: int
+    speed_rpm: float
+    torque_nm: float
+    overrides: dict[str, float] | None
+
+
+def check_reset_options(options: Mapping[str, Any] | None,
+                        extra: tuple[str, ...] = ()) -> dict[str, float]:
+    """Validate reset options; return the operating-point overrides they hold."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"options = {options!r}: must be None or a dict with keys from "
+                         f"{list(RESET_OPTIONS + extra)}")
+    bad = sorted(set(options) - set(RESET_OPTIONS) - set(extra))
+    if bad:
+        raise ValueError(f"reset options {bad} are unknown; allowed: "
+                         f"{list(RESET_OPTIONS + extra)}")
+    return {k: float(options[k]) for k in RESET_OPTIONS if k in options}
+
+
+def setup_lane(cfg: EnvConfig, rng: np.random.Generator,
+               op: Mapping[str, float] | None = None) -> LaneSetup:
+    """Draw an episode's drive and operating point from ``rng`` and build its start state.
+
+    Draw order (the seeding tree): parameter overrides (``Randomization.sample``), then the
+    operating point (scenario="random": speed, then torque, redrawn while
+    ``check_operating_point`` refuses them). The start is the drive's static equilibrium at
+    scenario time 0 (:func:`start_state`).
+
+    Args:
+        cfg: the env's configuration.
+        rng: the env's (or lane's) ``np_random``.
+        op: ``speed_rpm`` / ``torque_nm`` overriding the scenario's operating point.
+    """
+    overrides = cfg.randomization.sample(rng) if cfg.randomization is not None else None
+    params = cfg.params.with_overrides(overrides) if overrides else cfg.params
+    op = op or {}
+    sc = cfg.scenario
+    if cfg.random_operating_point and not ("speed_rpm" in op and "torque_nm" in op):
+        for _ in range(MAX_REDRAWS):
+            speed = float(rng.uniform(*RANDOM_SPEED_RPM))
+            torque = float(rng.uniform(*RANDOM_TORQUE_NM))
+            speed = op.get("speed_rpm", speed)
+            torque = op.get("torque_nm", torque)
+            try:
+                check_operating_point(params, speed, torque)
+                break
+            except ParameterError:
+                continue
+        else:
+            raise ParameterError(f"no admissible operating point in {MAX_REDRAWS} draws over "
+                                 f"{RANDOM_SPEED_RPM} rpm x {RANDOM_TORQUE_NM} N·m")
+    else:
+        speed = op.get("speed_rpm", sc.speed_rpm)
+        torque = op.get("torque_nm", sc.torque_nm)
+    check_operating_point(params, speed, torque)
+    p = params.lower(cfg.dt)
+    x, c, base_ext = start_state(p, speed, torque)
+    window = T.moving_mean_window(params.motor.pole_pairs, speed, cfg.control_period)
+    s = np.zeros(K.N_LANE)
+    s[K.S_X:K.S_X + L.N_STATE] = x
+    s[K.S_C:K.S_C + L.N_CTRL] = c
+    s[K.S_W] = window
+    # external torque: steady body load plus the scenario's load steps, as segments
+    if sc.load_steps:
+        n = cfg.n_preroll + cfg.n_steps * cfg.action_period + 1
+        t = np.arange(n) * cfg.control_period
+        ext = base_ext + sc.external_torque(p, t)
+        starts = np.concatenate([[0], 1 + np.flatnonzero(np.any(ext[1:] != ext[:-1], axis=1))])
+        seg = np.empty((len(starts), K.SEG_COLS))
+        seg[:, 0] = starts
+        seg[:, 1:] = ext[starts]
+    else:
+        seg = np.empty((1, K.SEG_COLS))
+        seg[0, 0] = 0.0
+        seg[0, 1:] = base_ext
+    s[K.S_NSEG] = len(seg)
+    return LaneSetup(s, cfg.constants(p), seg, window, speed, torque, overrides)
+
+
+def record_info(r: list[float]) -> dict[str, Any]:
+    """The physical part of ``info`` from one record row (layout.R_*, as a list of floats)."""
+    return {
+        "Te": r[L.R_TE], "Te_est": r[L.R_TE_EST], "i_d": r[L.R_ID], "i_q": r[L.R_IQ],
+        "F_mesh1": r[L.R_FM1], "F_mesh2": r[L.R_FM2],
+        "F_bearing": np.array(r[L.R_FB0:L.R_FB0 + 9]).reshape(3, 3),
+        "speed_rpm": r[L.R_SPEED] * RAD_S_TO_RPM, "t": r[L.R_T],
+    }
+
+
+class Lanes:
+    """The per-lane arrays of N drives and the one path that starts episodes in them.
+
+    Arrays carry a lane axis: ``S`` (N, N_LANE), ``K`` (N, N_CONST), ``WORK``, ``BUF``
+    (N, N_CH, cap), ``SEG`` (N, n_seg, SEG_COLS), ``REC`` (N, action_period, N_REC), ``OBS``
+    (N, N_OBS) float32, ``OUT`` (N, N_OUT); ``BUF`` and ``SEG`` grow (new arrays) when a lane
+    needs more room, so take views of them again after :meth:`start`.
+    """
+
+    def __init__(self, cfg: EnvConfig, n: int):
+        self.cfg = cfg
+        self.n = n
+        self.S = np.zeros((n, K.N_LANE))
+        self.K = np.zeros((n, K.N_CONST))
+        self.WORK = np.zeros((n, *WORK_SHAPE))
+        self.BUF = np.zeros((n, K.N_CH, 1))
+        self.SEG = np.zeros((n, 1, K.SEG_COLS))
+        self.REC = np.zeros((n, cfg.action_period, L.N_REC))
+        self.OBS = np.zeros((n, T.N_OBS), np.float32)
+        self.OUT = np.zeros((n, K.N_OUT))
+        self.ops = np.full((n, 2), np.nan)  # (speed_rpm, torque_nm) of each lane's episode
+        self.overrides: list[dict[str, float] | None] = [None] * n
+        self._zero = np.zeros((n, 2))
+        self._cache: tuple[np.ndarray, ...] | None = None
+
+    def _load(self, i: int, ls: LaneSetup) -> None:
+        if ls.window > self.BUF.shape[2]:
+            grown = np.zeros((self.n, K.N_CH, ls.window))
+            grown[:, :, :self.BUF.shape[2]] = self.BUF
+            self.BUF = grown
+        if len(ls.seg) > self.SEG.shape[1]:
+            grown = np.zeros((self.n, len(ls.seg), K.SEG_COLS))
+            grown[:, :self.SEG.shape[1]] = self.SEG
+            self.SEG = grown
+        self.S[i] = ls.s
+        self.K[i] = ls.k
+        self.SEG[i, :len(ls.seg)] = ls.seg
+        self.BUF[i] = 0.0
+        self.ops[i] = (ls.speed_rpm, ls.torque_nm)
+        self.overrides[i] = ls.overrides
+
+    def _preroll(self, lanes: np.ndarray) -> None:
+        active = np.zeros(self.n, bool)
+        active[lanes] = True
+        K.batch_step(self.S, self.K, self.WORK, self.BUF, self.SEG, self.REC, self._zero,
+                     K.MODE_DQ, self.cfg.n_preroll, active, self.OBS, self.OUT)
+
+    def _failure(self, i: int, what: str) -> DivergenceError:
+        st = int(self.OUT[i, K.Q_STATUS])
+        return DivergenceError(f"{what}: {L.STATUS_TEXT[st]}", self.REC[i].copy(), st)
+
+    def start(self, lanes: Sequence[int] | np.ndarray,
+              rngs: Sequence[np.random.Generator | None], op: Mapping[str, float]) -> None:
+        """Start new episodes in ``lanes``: set-up and pre-roll, or the cached start.
+
+        Args:
+            lanes: lane indices.
+            rngs: the ``np_random`` of every lane (indexed by lane).
+            op: ``speed_rpm`` / ``torque_nm`` overriding the operating point (reset options).
+
+        Raises:
+            DivergenceError: the pre-roll of a deterministic start failed, or MAX_REDRAWS
+                drawn drives all failed in it.
+        """
+        cfg = self.cfg
+        lanes = np.asarray(lanes, dtype=np.intp)
+        if len(lanes) == 0:
+            return
+        if cfg.deterministic and not op:
+            if self._cache is None:
+                i = int(lanes[0])
+                self._load(i, setup_lane(cfg, rngs[i], op))
+                self._preroll(lanes[:1])
+                if self.OUT[i, K.Q_STATUS] != L.ST_OK:
+                    raise self._failure(i, f"the pre-roll of scenario {cfg.scenario_name!r} "
+                                           "failed")
+                w = int(self.S[i, K.S_W])
+                nseg = int(self.S[i, K.S_NSEG])
+                self._cache = (self.S[i].copy(), self.BUF[i, :, :w].copy(),
+                               self.SEG[i, :nseg].copy(), self.K[i].copy(), self.OBS[i].copy(),
+                               self.REC[i].copy(), self.OUT[i].copy(), self.ops[i].copy())
+            s, buf, seg, k, obs, rec, out, op0 = self._cache
+            self.S[lanes] = s
+            self.BUF[lanes, :, :buf.shape[1]] = buf
+            self.SEG[lanes, :len(seg)] = seg
+            self.K[lanes] = k
+            self.OBS[lanes] = obs
+            self.REC[lanes] = rec
+            self.OUT[lanes] = out
+            self.ops[lanes] = op0
+            for i in lanes:
+                self.overrides[i] = None
+            return
+        for i in lanes:
+            self._load(int(i), setup_lane(cfg, rngs[i], op))
+        pending = lanes
+        for attempt in range(MAX_REDRAWS):
+            self._preroll(pending)
+            pending = pending[self.OUT[pending, K.Q_STATUS] != L.ST_OK]
+            if len(pending) == 0:
+                return
+            if cfg.deterministic or op:
+                raise self._failure(int(pending[0]), f"the pre-roll of scenario "
+                                                     f"{cfg.scenario_name!r} failed")
+            if attempt == MAX_REDRAWS - 1:
+                break
+            for i in pending:
+                self._load(int(i), setup_lane(cfg, rngs[i], op))
+        raise self._failure(int(pending[0]), f"{MAX_REDRAWS} drawn drives all failed in the "
+                                             "pre-roll")
+
+
+__all__ = ["MAX_REDRAWS", "RAD_S_TO_RPM", "RESET_OPTIONS", "LaneSetup", "Lanes",
+           "check_reset_options", "record_info", "setup_lane", "start_state"]
