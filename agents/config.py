@@ -32,7 +32,6 @@ File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
 from __future__ import annotations
 
 import hashlib
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from typing import Any
 
 import ieds_gym
 from ieds_gym.envs import EnvConfig
+from ieds_gym.physics.fields import Spec
 
 __all__ = ["CONFIG_DIR", "CONFIG_VERSION", "DEFAULTS", "AgentConfig", "ConfigError",
            "LinearSchedule", "config_path", "load_config", "parse_config"]
@@ -77,7 +77,13 @@ class _Key:
     item: type | None = None  # element type of a list
     min_len: int = 0
 
+    @property
+    def range(self) -> Spec:
+        """The range and choices as the one parameter-field helper's :class:`Spec`."""
+        return Spec(self.lo, self.hi, self.lo_open, self.hi_open, self.choices)
+
     def allowed(self) -> str:
+        """What the key allows, in words (for error messages)."""
         if self.choices is not None:
             return f"one of {list(self.choices)}"
         kind = " or ".join(_type_name(t) for t in self.types)
@@ -87,13 +93,8 @@ class _Key:
                 kind += f" (at least {self.min_len})"
         if self.lo is None and self.hi is None:
             return kind
-        lo = "-inf" if self.lo is None else f"{self.lo:g}"
-        hi = "inf" if self.hi is None else f"{self.hi:g}"
-        lb = "(" if self.lo_open or self.lo is None else "["
-        rb = ")" if self.hi_open or self.hi is None else "]"
-        what = f"elements in {lb}{lo}, {hi}{rb}" if self.item is not None else \
-            f"in {lb}{lo}, {hi}{rb}"
-        return f"{kind} {what}"
+        rng = self.range.range_text()
+        return f"{kind} {'elements in' if self.item is not None else 'in'} {rng}"
 
 
 def _type_name(t: type) -> str:
@@ -373,11 +374,7 @@ def _type_ok(val: Any, types: tuple[type, ...]) -> bool:
 
 
 def _in_range(v: float, spec: _Key) -> bool:
-    if not math.isfinite(v):
-        return False
-    if spec.lo is not None and (v < spec.lo or (spec.lo_open and v == spec.lo)):
-        return False
-    return not (spec.hi is not None and (v > spec.hi or (spec.hi_open and v == spec.hi)))
+    return spec.range.contains(v)
 
 
 def _check_consistency(where: str, s: dict[str, dict[str, Any]]) -> None:

@@ -48,7 +48,7 @@ RMSE_KEYS: tuple[tuple[str, str, str], ...] = (
     ("F_b1z", "F_b1z", "N"), ("F_b2z", "F_b2z", "N"), ("F_b3z", "F_b3z", "N"),
 )
 
-#: The paper's RMSE values (Cui 2025 Tables 10-12; shared/paper/paper_figures.json), by
+#: The paper's RMSE values (Cui 2025 Tables 10-12), by
 #: scenario; Table 12 (bearing forces) does not say which condition, listed under condition1.
 PAPER_RMSE: dict[str, dict[str, float]] = {
     "condition1": {"i_d": 1.11, "i_q": 0.24, "acc_1": 20.04, "acc_3": 3.40, "acc_4": 1.17,

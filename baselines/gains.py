@@ -1,7 +1,7 @@
 """Gains of the harmonic current controllers, as frozen dataclasses designed from IEDSParams.
 
 Every field carries its unit and its source in ``field(metadata=...)``: the paper (Cui et al.
-2025, Sec. 4.1), ``shared/paper/MODEL_NOTES.md``, our design rule, or "assumed" with the reason.
+2025, Sec. 4.1), ``docs/MODEL.md`` §7, our design rule, or "assumed" with the reason.
 Nothing here reads an env id: gains that depend on the drive (``K_R`` from the current-loop
 ``K_p``, the FFHC PI from ``L / T_s``, the phase leads from the loop model) are computed from
 the :class:`~ieds_gym.physics.params.IEDSParams` handed to :meth:`HCCConfig.lower`.
@@ -11,7 +11,7 @@ Controllers (all share one kernel, :mod:`baselines.hcc_policy_kernel`):
 * :func:`qpmr_config`: QPMR only, the resonant terms at 6 and 12 ``w_e`` on the current error;
 * :func:`ffhc_config`: FFHC only, observer + fuzzy-PI on the harmonic current;
 * :func:`qpmr_ffhc_config`: the paper's coordinated strategy, FFHC PI calibrated to the paper's
-  45 % (:data:`PAPER_FFHC_GAIN_SCALE`, see ``baselines/README_SECTION.md``);
+  45 % (:data:`PAPER_FFHC_GAIN_SCALE`, see ``docs/BASELINES.md``);
 * :func:`qpmr_ffhc_tuned_config`: the same structure with gains from the documented search of
   :mod:`baselines.tune` (lowest ripple on the tuning set);
 * :func:`speed_resonant_config`: a resonant term at ``w_e`` on the speed error, output on q,
@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ieds_gym.physics.params import IEDSParams, ParameterError
+from ieds_gym.physics.fields import ParameterError, param, validate, with_overrides
+from ieds_gym.physics.params import IEDSParams
 
 from . import hcc_policy_kernel as K
 from .fuzzy import E_MAX, F_NORM, RULES, RULES_PRINTED, U_MAX
@@ -52,15 +53,7 @@ __all__ = [
 ]
 
 
-def _f(value: Any, unit: str, source: str) -> Any:
-    return field(default=value, metadata={"unit": unit, "source": source})
-
-
-def _check(name: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
-    bad = (value <= lo if lo_open else value < lo) or value > hi or not math.isfinite(value)
-    if bad:
-        lb = "(" if lo_open else "["
-        raise ParameterError(f"{name} = {value!r} is outside the allowed range {lb}{lo}, {hi}]")
+_f = param  # the one parameter-field helper (ieds_gym.physics.fields)
 
 
 @dataclass(frozen=True)
@@ -75,28 +68,26 @@ class QPMRGains:
     kr_over_kp: float = _f(
         25.0, "-", "paper Sec. 4.1.1: K_R / K_p = 10 000 / 400, with K_p the drive's current-PI "
         "proportional gain w_c L of each axis (the paper's absolute values belong to its own "
-        "scaling, MODEL_NOTES s.5); gives K_R = 3.1 V/A (d), 4.1 V/A (q) for the paper motor, "
-        "beside the prototype's 4 V/A")
-    w_c: float = _f(10.0, "rad/s", "assumed: MODEL_NOTES s.5 (not given; typically 5-20 rad/s)")
+        "scaling, docs/MODEL.md §7); gives K_R = 3.1 V/A (d), 4.1 V/A (q) for the paper motor, "
+        "beside the prototype's 4 V/A", lo=0.0, hi=1e4)
+    w_c: float = _f(10.0, "rad/s", "assumed: docs/MODEL.md §7 (not given; typically 5-20 rad/s)",
+        lo=0.0, hi=1e3, lo_open=True)
     harmonics: tuple[int, ...] = _f((6, 12), "-", "paper Sec. 4.1.1 (dominant 6th and 12th)")
     phase_lead: bool = _f(
-        True, "-", "MODEL_NOTES s.5: lead = -(phase of comp -> measured current at h w_e), from "
+        True, "-", "docs/MODEL.md §7: lead = -(phase of comp -> measured current at h w_e), from "
         "baselines.loop_model; False is the textbook form, which diverges at the 12th")
     form: str = _f(
         "zero_dc", "-", "our design: 'zero_dc' realises the lead with an s^2 term "
-        "(hcc_kernels.resonant_coeffs_zero_dc), 'notes' with MODEL_NOTES' -w0 sin(phi) term, "
+        "(hcc_kernels.resonant_coeffs_zero_dc), 'notes' with docs/MODEL.md §7's -w0 sin(phi) term, "
         "whose low-frequency leak of -2 K_R w_c sin(phi)/w0 cuts the q loop's gain at f_s by "
-        "29 % and raises the f_s torque line by 46 % at Condition 1")
+        "29 % and raises the f_s torque line by 46 % at Condition 1", choices=("zero_dc", "notes"))
     fade_hz: tuple[float, float] = _f(
         (5.0, 15.0), "Hz (electrical)", "assumed: a leaded term's DC ('notes') or high-frequency "
         "('zero_dc') leak grows as 1/w0 near standstill; the resonances fade in linearly "
         "between these electrical frequencies (75-225 rpm for the paper motor)")
 
     def __post_init__(self) -> None:
-        if self.form not in ("zero_dc", "notes"):
-            raise ParameterError(f"qpmr.form = {self.form!r}; allowed: 'zero_dc', 'notes'")
-        _check("qpmr.kr_over_kp", self.kr_over_kp, 0.0, 1e4)
-        _check("qpmr.w_c", self.w_c, 0.0, 1e3, lo_open=True)
+        validate(self, "qpmr")
         if not (1 <= len(self.harmonics) <= K.MAX_HARMONICS
                 and all(isinstance(h, int) and 1 <= h <= 50 for h in self.harmonics)):
             raise ParameterError(f"qpmr.harmonics = {self.harmonics!r}: 1 to {K.MAX_HARMONICS} "
@@ -105,8 +96,8 @@ class QPMRGains:
 
     def k_r(self, params: IEDSParams) -> tuple[float, float]:
         """Resonant gains ``(K_R,d, K_R,q)`` [V/A] = ``kr_over_kp`` x the drive's ``K_p``."""
-        wc = 2.0 * math.pi * params.control.current_bandwidth_hz
-        return self.kr_over_kp * wc * params.motor.L_d, self.kr_over_kp * wc * params.motor.L_q
+        kp_d, kp_q, _, _ = params.current_pi_gains
+        return self.kr_over_kp * kp_d, self.kr_over_kp * kp_q
 
 
 def _fade_check(name: str, fade: tuple[float, float]) -> None:
@@ -135,60 +126,49 @@ class FFHCGains:
     """
 
     kp_ratio: float = _f(
-        0.23, "-", "MODEL_NOTES s.5: the prototype's K_p = 0.3 V/A on q (converged in 45 ms; 3x "
-        "that was a limit cycle) is 0.23 x L_q / T_s")
-    w_i: float = _f(1000.0, "1/s", "MODEL_NOTES s.5: K_i / K_p = 300 / 0.3 of the prototype")
-    gain_scale: float = _f(1.0, "-", "full design gain; the paper preset calibrates it")
+        0.23, "-", "docs/MODEL.md §7: the prototype's K_p = 0.3 V/A on q (converged in 45 ms; 3x "
+        "that was a limit cycle) is 0.23 x L_q / T_s", lo=0.0, hi=10.0)
+    w_i: float = _f(1000.0, "1/s", "docs/MODEL.md §7: K_i / K_p = 300 / 0.3 of the prototype",
+        lo=0.0, hi=1e5)
+    gain_scale: float = _f(1.0, "-", "full design gain; the paper preset calibrates it",
+        lo=0.0, hi=100.0)
     leak: float = _f(
         10.0, "1/s", "our design: the PI integrates a DC-free signal, so its DC is an "
         "unobservable mode that start-up transients leave anywhere up to the clamp (6.7 V on d "
         "at Condition 1 without it); a leak 40x below the 1000 rpm fundamental removes it "
-        "(2.7 deg of integrator phase at f_s)")
+        "(2.7 deg of integrator phase at f_s)", lo=0.0, hi=1e3)
     blend_k_d: float = _f(0.9, "1 per unit of the blend input (see blend_input)",
-                          "paper Sec. 4.1.2 (K of eq. 30, d axis)")
+                          "paper Sec. 4.1.2 (K of eq. 30, d axis)", lo=0.0, hi=1e3)
     blend_k_q: float = _f(1.26, "1 per unit of the blend input (see blend_input)",
-                          "paper Sec. 4.1.2 (K of eq. 30, q axis)")
-    e_max: float = _f(E_MAX, "A", "paper Sec. 4.1.2 (universe of E)")
+                          "paper Sec. 4.1.2 (K of eq. 30, q axis)", lo=0.0, hi=1e3)
+    e_max: float = _f(E_MAX, "A", "paper Sec. 4.1.2 (universe of E)", lo=0.0, hi=1e4, lo_open=True)
     ec_max: float | None = _f(
         None, "A/s", "None = designed, ec_design_fraction below; the paper's 2000 A/s "
         "(fuzzy.EC_MAX) makes the fuzzy controller a derivative gain U/E_c = 5 mV s/A, 50x the "
-        "one-sample-delay limit L_d = 0.1 mH of our motor: a +-10 V limit cycle at f_c/4")
+        "one-sample-delay limit L_d = 0.1 mH of our motor: a +-10 V limit cycle at f_c/4",
+        lo=0.0, hi=1e9, lo_open=True)
     ec_design_fraction: float = _f(
         0.5, "-", "our design: E_c universe = u_max / (fraction x L_d), i.e. the fuzzy's "
         "derivative slope near the origin is this fraction of the delay limit (2e5 A/s for the "
-        "paper motor)")
-    u_max: float = _f(U_MAX, "V", "paper Sec. 4.1.2 (universe of U; also the PI output limit)")
-    fuzzy_scale: float = _f(1.0, "-", "1 = the paper's fuzzy controller (output times this)")
+        "paper motor)", lo=0.0, hi=100.0, lo_open=True)
+    u_max: float = _f(U_MAX, "V", "paper Sec. 4.1.2 (universe of U; also the PI output limit)",
+        lo=0.0, hi=1e3, lo_open=True)
+    fuzzy_scale: float = _f(1.0, "-", "1 = the paper's fuzzy controller (output times this)",
+        lo=0.0, hi=10.0)
     blend_input: str = _f(
         "quantised", "-", "E in eq. 30: 'quantised' = K_e E, the fuzzy controller's own input "
         "(eq. 28), so that eta falls to 7 % (d) and 2 % (q) at the universe edge; 'amperes' = "
-        "E in A, where eta falls to those values at 3 A, a fifth of the universe")
+        "E in A, where eta falls to those values at 3 A, a fifth of the universe",
+        choices=("amperes", "quantised"))
     mode: str = _f("fuzzy_pi", "-", "'fuzzy_pi': the paper's blend (eq. 30-31); 'pi': PI alone "
-                   "(eta = 1, MODEL_NOTES' prototype); 'fuzzy': fuzzy alone (eta = 0)")
+                   "(eta = 1, docs/MODEL.md §7's prototype); 'fuzzy': fuzzy alone (eta = 0)",
+        choices=FF_MODES)
     rules: str = _f("antisymmetric", "-", "Table 9 with the PS row restored by antisymmetry "
-                    "(baselines.fuzzy); 'printed' uses the table as printed")
+                    "(baselines.fuzzy); 'printed' uses the table as printed",
+        choices=("antisymmetric", "printed"))
 
     def __post_init__(self) -> None:
-        _check("ffhc.kp_ratio", self.kp_ratio, 0.0, 10.0)
-        _check("ffhc.w_i", self.w_i, 0.0, 1e5)
-        _check("ffhc.gain_scale", self.gain_scale, 0.0, 100.0)
-        _check("ffhc.leak", self.leak, 0.0, 1e3)
-        _check("ffhc.blend_k_d", self.blend_k_d, 0.0, 1e3)
-        _check("ffhc.blend_k_q", self.blend_k_q, 0.0, 1e3)
-        _check("ffhc.e_max", self.e_max, 0.0, 1e4, lo_open=True)
-        if self.ec_max is not None:
-            _check("ffhc.ec_max", self.ec_max, 0.0, 1e9, lo_open=True)
-        _check("ffhc.ec_design_fraction", self.ec_design_fraction, 0.0, 100.0, lo_open=True)
-        _check("ffhc.u_max", self.u_max, 0.0, 1e3, lo_open=True)
-        _check("ffhc.fuzzy_scale", self.fuzzy_scale, 0.0, 10.0)
-        if self.mode not in FF_MODES:
-            raise ParameterError(f"ffhc.mode = {self.mode!r}; allowed: {list(FF_MODES)}")
-        if self.blend_input not in ("amperes", "quantised"):
-            raise ParameterError(f"ffhc.blend_input = {self.blend_input!r}; allowed: "
-                                 "'amperes', 'quantised'")
-        if self.rules not in ("antisymmetric", "printed"):
-            raise ParameterError(f"ffhc.rules = {self.rules!r}; allowed: 'antisymmetric', "
-                                 "'printed'")
+        validate(self, "ffhc")
 
     def ec_universe(self, params: IEDSParams) -> float:
         """E_c universe [A/s]: ``ec_max`` if set, else ``u_max / (ec_design_fraction L_d)``.
@@ -220,19 +200,18 @@ class SpeedResonantGains:
 
     loop_gain: float = _f(
         4.0, "-", "assumed: K_R |H| at the resonance, the same loop gain as the QPMR's "
-        "K_R |T| (about 4 at Condition 1's 12th); decay rate about w_c (1 + loop_gain)")
-    w_c: float = _f(10.0, "rad/s", "assumed: as the QPMR")
+        "K_R |T| (about 4 at Condition 1's 12th); decay rate about w_c (1 + loop_gain)",
+        lo=0.0, hi=1e3)
+    w_c: float = _f(10.0, "rad/s", "assumed: as the QPMR", lo=0.0, hi=1e3, lo_open=True)
     h: int = _f(1, "-", "the offset's rotating error is a 1st-order d-q harmonic (eq. 10)")
     fade_hz: tuple[float, float] = _f((5.0, 15.0), "Hz (electrical)", "assumed: as the QPMR")
     u_max: float = _f(
         3.0, "V", "assumed: output limit (with the filter memory scaled back, no wind-up); the "
         "steady offset/asymmetry compensation needs under 1 V at Condition 1, a load shock "
-        "excites the resonance far beyond that")
+        "excites the resonance far beyond that", lo=0.0, hi=1e3, lo_open=True)
 
     def __post_init__(self) -> None:
-        _check("speed.loop_gain", self.loop_gain, 0.0, 1e3)
-        _check("speed.u_max", self.u_max, 0.0, 1e3, lo_open=True)
-        _check("speed.w_c", self.w_c, 0.0, 1e3, lo_open=True)
+        validate(self, "speed")
         if not (isinstance(self.h, int) and 1 <= self.h <= 50):
             raise ParameterError(f"speed.h = {self.h!r}: an integer order in [1, 50]")
         _fade_check("speed.fade_hz", self.fade_hz)
@@ -256,14 +235,15 @@ class HCCConfig:
     qpmr: QPMRGains | None = _f(None, "-", "None = off")
     ffhc: FFHCGains | None = _f(None, "-", "None = off")
     speed: SpeedResonantGains | None = _f(None, "-", "None = off")
-    max_voltage: float = _f(10.0, "V", "the env's default max_voltage (action scale)")
+    max_voltage: float = _f(10.0, "V", "the env's default max_voltage (action scale)",
+        lo=0.0, hi=1e3, lo_open=True)
     observer_capacity: int = _f(OBSERVER_CAPACITY, "samples", "hcc_kernels: one electrical "
                                 "period down to 30 rpm")
     table_points: tuple[int, int] = _f((65, 12), "-", "assumed: lead-table grid (speed, "
                                        "current); interpolation error < 1 deg at the 12th")
 
     def __post_init__(self) -> None:
-        _check("max_voltage", self.max_voltage, 0.0, 1e3, lo_open=True)
+        validate(self, "hcc")
         if not (isinstance(self.observer_capacity, int) and 16 <= self.observer_capacity <= 10**6):
             raise ParameterError(f"observer_capacity = {self.observer_capacity!r}: an integer in "
                                  "[16, 1e6]")
@@ -351,7 +331,7 @@ def _cached_tables(params: IEDSParams, harmonics: tuple[int, ...], w_max: float,
 
 #: FFHC PI gain scale of the "paper" QPMR+FFHC: calibrated so that Condition 1 gives the
 #: paper's 45 % p-p reduction (``python -m baselines.tune --paper``; sweep in
-#: ``baselines/README_SECTION.md``). The FFHC's PI gain is what decides the figure.
+#: ``docs/BASELINES.md``). The FFHC's PI gain is what decides the figure.
 PAPER_FFHC_GAIN_SCALE = 0.2
 
 #: Gains of the tuned QPMR+FFHC, from ``python -m baselines.tune`` (coordinate search on the
@@ -397,18 +377,12 @@ def qpmr_ffhc_config(gain_scale: float | None = None, **kw: Any) -> HCCConfig:
 
 def apply_overrides(cfg: HCCConfig, overrides: dict[str, float]) -> HCCConfig:
     """Copy of ``cfg`` with dotted overrides such as ``{"ffhc.gain_scale": 0.8}``."""
-    groups: dict[str, dict[str, Any]] = {}
-    for key, v in overrides.items():
-        g, _, name = key.partition(".")
+    for key in overrides:
+        g = key.partition(".")[0]
         if g not in ("qpmr", "ffhc", "speed") or getattr(cfg, g) is None:
             raise ParameterError(f"override {key!r}: group must be one that is on in {cfg.name} "
                                  f"(qpmr, ffhc or speed)")
-        allowed = [f.name for f in dataclasses.fields(getattr(cfg, g))]
-        if name not in allowed:
-            raise ParameterError(f"override {key!r}: fields of {g}: {allowed}")
-        groups.setdefault(g, {})[name] = v
-    return dataclasses.replace(cfg, **{g: dataclasses.replace(getattr(cfg, g), **kv)
-                                       for g, kv in groups.items()})
+    return with_overrides(cfg, overrides, what="override")
 
 
 def qpmr_ffhc_tuned_config(**kw: Any) -> HCCConfig:
@@ -420,7 +394,7 @@ def qpmr_ffhc_tuned_config(**kw: Any) -> HCCConfig:
 def speed_resonant_config(**kw: Any) -> HCCConfig:
     """Speed-resonant reference: resonant term at w_e on the speed error (q), plus the QPMR
     for the 6th and 12th, gains from :data:`SPEED_TUNED`. No FFHC: on a sensor offset it
-    would drive the *measured* f_s to zero against the speed term (MODEL_NOTES s.1)."""
+    would drive the *measured* f_s to zero against the speed term (docs/MODEL.md §3)."""
     base = HCCConfig(name="speed_resonant", qpmr=QPMRGains(), speed=SpeedResonantGains(), **kw)
     return apply_overrides(base, SPEED_TUNED)
 

@@ -2,9 +2,9 @@
 
 Contents:
 
-* QPMR resonant term with delay-compensating phase lead (eq. 24, MODEL_NOTES Sec. 5), discretised
+* QPMR resonant term with delay-compensating phase lead (eq. 24, docs/MODEL.md §7), discretised
   by Tustin with pre-warping at the resonance, in two forms: :func:`resonant_coeffs` (the lead
-  from a ``-w0 sin(phi)`` numerator term, MODEL_NOTES' form) and
+  from a ``-w0 sin(phi)`` numerator term, docs/MODEL.md §7's form) and
   :func:`resonant_coeffs_zero_dc` (the lead from an ``s^2`` term, zero DC gain). Each is a
   biquad in direct form II transposed, recomputed every sample because the resonance follows
   the measured electrical speed.
@@ -65,7 +65,7 @@ def resonant_coeffs(
 ) -> None:
     """Biquad coefficients of one QPMR resonant term with phase lead.
 
-    The continuous term (eq. 24 with the phase lead of MODEL_NOTES Sec. 5) is::
+    The continuous term (eq. 24 with the phase lead of docs/MODEL.md §7) is::
 
         G_h(s) = 2 K_R w_c (s cos(phi) - w0 sin(phi)) / (s^2 + 2 w_c s + w0^2),  w0 = h w_e
 

@@ -7,7 +7,7 @@ controller on each lane and writes ``comp / max_voltage`` clipped to ``[-1, 1]``
 memory (resonant filters, observer ring buffers, PI integrators) lives in the caller's
 ``state`` array, one row per environment, and is zeroed on ``episode_start``.
 
-Per lane and control period (Cui 2025 Sec. 4.1, MODEL_NOTES s.5):
+Per lane and control period (Cui 2025 Sec. 4.1, docs/MODEL.md §7):
 
 * QPMR (eq. 24 with phase lead): for each harmonic ``h``, a resonant term at ``h |w_e|`` on the
   current error ``i_ref - i_meas`` of each axis, coefficients recomputed every sample
@@ -74,7 +74,7 @@ G_SR_ON = 27
 G_SR_GAIN, G_SR_WC, G_SR_H = 28, 29, 30
 G_SR_FADE_LO, G_SR_FADE_HI = 31, 32
 G_TW_MAX, G_TN_W, G_TI0, G_TU_MAX, G_TN_I = 33, 34, 35, 36, 37  # table grid
-G_QPMR_FORM = 38  # 0: lead from -w0 sin(phi) (MODEL_NOTES), 1: zero-DC form (s^2 sin(phi)/w0)
+G_QPMR_FORM = 38  # 0: lead from -w0 sin(phi) (docs/MODEL.md §7), 1: zero-DC form (s^2 sin(phi)/w0)
 G_FF_MODE = 39  # 0: fuzzy-PI blend (eq. 30-31), 1: PI alone (eta = 1), 2: fuzzy alone (eta = 0)
 G_FF_LEAK = 40  # FFHC PI integrator leak, 1/s
 G_FF_BLEND_SCALE = 41  # eta = exp(-K |E| x this): 1 = E in A, 3/e_max = the quantised error

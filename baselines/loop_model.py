@@ -1,7 +1,7 @@
 """Small-signal model of the drive's loops, for designing the harmonic controllers' phase leads.
 
 The resonant terms of the QPMR (and the speed-resonant reference) need a phase lead that undoes
-the phase of the path from the compensation voltage to the signal they read (MODEL_NOTES s.5:
+the phase of the path from the compensation voltage to the signal they read (docs/MODEL.md §7:
 the textbook form diverges at the 12th). That path is computed here from the parameter
 dataclasses, not measured from an env id:
 
@@ -127,9 +127,9 @@ def current_loop_matrices(params: IEDSParams, w_e: float,
     Gam = G1 @ _rot(phi_c - w_e * ts)  # command rotated ahead by phi_c, one period later
     if i_q is not None:
         Phi = Phi + G1 @ dead_time_jacobian(params, i_q)  # error held from the period start
-    wc = 2.0 * math.pi * c.current_bandwidth_hz
-    Kp = np.diag([wc * Ld, wc * Lq])
-    Ki = np.diag([wc * R, wc * R])
+    kp_d, kp_q, ki_d, ki_q = params.current_pi_gains
+    Kp = np.diag([kp_d, kp_q])
+    Ki = np.diag([ki_d, ki_q])
     D = np.array([[0.0, -w_e * Lq], [w_e * Ld, 0.0]])  # decoupling on the sampled currents
     I2, Z2 = np.eye(2), np.zeros((2, 2))
     F = np.block([[Phi, Gam, Z2], [D - Kp, Z2, I2], [-Ki * ts, Z2, I2]])

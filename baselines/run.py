@@ -51,7 +51,7 @@ __all__ = ["HCC_CONVERGENCE_S", "metrics_start", "run_config_fast", "run_policy_
            "run_policy_simulator", "run_with_controller"]
 
 #: Time allowed for a controller to converge before the summary window starts, s. The QPMR's
-#: resonant terms settle in 30-60 ms, the FFHC's in about 50 ms (MODEL_NOTES s.5); 0.3 s leaves
+#: resonant terms settle in 30-60 ms, the FFHC's in about 50 ms (docs/MODEL.md §7); 0.3 s leaves
 #: a wide margin and still gives Condition 1 a 1.0 s window (66 electrical periods).
 HCC_CONVERGENCE_S = 0.3
 

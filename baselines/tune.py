@@ -165,7 +165,7 @@ def _get(cfg: HCCConfig, key: str) -> Any:
 def paper_sweep(scales: tuple[float, ...] = (0.0, 0.1, 0.15, 0.2, 0.25, 0.3, 0.5, 1.0),
                 dt: float = 10e-6) -> list[tuple[str, ...]]:
     """Condition 1 Te p-p reduction against the FFHC PI gain scale (QPMR on, fuzzy-PI blend),
-    plus the PI-alone variant (no blend, MODEL_NOTES' prototype) for comparison."""
+    plus the PI-alone variant (no blend, docs/MODEL.md §7's prototype) for comparison."""
     sc = condition1()
     b = _baseline(sc, dt)
     rows = []

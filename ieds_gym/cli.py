@@ -74,7 +74,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(format_table(rows, ("quantity", "paper", "ieds-gym")))
     if any("*" in r[1] for r in rows):
         print("* the paper's mean mesh forces follow its eq. 18-19, which inflate them ~2.5x; "
-              "ours are the physical T / (R_b cos b_b) (MODEL_NOTES s.2)")
+              "ours are the physical T / (R_b cos b_b) (docs/MODEL.md §8)")
     print(f"contact loss: {s['contact_loss_substeps']} sub-steps; outputs in {out}/")
     return 0
 

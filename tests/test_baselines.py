@@ -196,7 +196,7 @@ def test_condition1_ffhc_gain_decides_the_figure():
     reds = [pair_figures(run_config_fast(sc, qpmr_ffhc_config(gain_scale=g)),
                          without)["reduction_pct"]["Te_pp"] for g in (0.1, 0.2, 1.0)]
     assert reds[0] < reds[1] < reds[2]
-    assert reds[2] > 70.0  # full design gain: MODEL_NOTES' ~80 %
+    assert reds[2] > 70.0  # full design gain: docs/MODEL.md §7's ~80 %
     assert PAPER_FFHC_GAIN_SCALE == 0.2
 
 

@@ -71,7 +71,7 @@ def test_zero_dc_form_gain_phase_at_resonance_and_no_dc(f0, phi):
 
 
 def test_notes_form_leaks_negative_gain_to_the_fundamental():
-    # MODEL_NOTES' lead form: DC and f_s gain -2 K_R w_c sin(phi)/w0 (the cause of the f_s
+    # docs/MODEL.md §7's lead form: DC and f_s gain -2 K_R w_c sin(phi)/w0 (the cause of the f_s
     # rise with the QPMR 'notes' form); the zero-DC form has (almost) none at f_s.
     phi = math.radians(80.0)
     notes = np.zeros(5)
@@ -278,7 +278,7 @@ def test_gain_validation_and_overrides():
         FFHCGains(mode="bang-bang")
     with pytest.raises(ParameterError, match="allowed"):
         get_config("pid")
-    with pytest.raises(ParameterError, match="fields of ffhc"):
+    with pytest.raises(ParameterError, match="fields of 'ffhc'"):
         apply_overrides(get_config("qpmr_ffhc"), {"ffhc.kp": 1.0})
     with pytest.raises(ParameterError, match="on in qpmr"):
         apply_overrides(get_config("qpmr"), {"ffhc.gain_scale": 1.0})

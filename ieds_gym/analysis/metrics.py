@@ -3,7 +3,7 @@
 Every function here takes physical signals (seconds, newton-metres, newtons, ...) and
 returns physical quantities in the same units. Nothing depends on the rest of the package.
 
-Measurement hygiene (MODEL_NOTES.md, section 3):
+Measurement hygiene (docs/MODEL.md §5):
 
 * Means, peak-to-peak and AC RMS are taken over a whole number of electrical periods
   (15 ms at 1000 rpm); use :func:`whole_period_window` to pick the samples.

@@ -23,7 +23,7 @@ from ..physics.simulator import DivergenceError, Simulator
 from ..tasks.scenarios import Scenario
 
 PAPER_FIGURES_NOTE = ("paper: Cui et al. 2025, Sec. 3.2.1, 4.2.1 and Table 8; mean mesh forces "
-                      "in the paper follow its eq. 18-19, which inflate them (MODEL_NOTES s.2)")
+                      "in the paper follow its eq. 18-19, which inflate them (docs/MODEL.md §8)")
 
 
 @dataclass

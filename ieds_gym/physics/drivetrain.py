@@ -1,7 +1,7 @@
 """The 17-DOF drivetrain: 8 torsional DOF (eq. 11) and 9 planar DOF (eq. 20) coupled by two
 helical meshes (eq. 12-19) and supported by bearings (eq. 21).
 
-Sign convention (MODEL_NOTES s.2): every angle is positive in its part's own driven direction;
+Sign convention (docs/MODEL.md §4): every angle is positive in its part's own driven direction;
 the mesh force resists the driving gear and drives the driven gear; external torques are
 positive in the driven direction (a load is negative). Both meshes use one direction vector n
 for the projection of the shaft displacements (eq. 17) and for the force components (eq. 18),

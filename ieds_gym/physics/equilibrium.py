@@ -1,4 +1,4 @@
-"""Static-equilibrium start at an operating point (MODEL_NOTES s.3).
+"""Static-equilibrium start at an operating point (docs/MODEL.md §5).
 
 Speeds along the ratio chain, shaft twists T/k, mesh deflections b + F/k_m (outside the
 backlash), bearing deflections F/k_b, i_q = T / (1.5 P_n psi_f), speed-PI integrator at the

@@ -60,7 +60,7 @@ def inverter_error_ab(i_a: float, i_b: float, i_c: float, p) -> tuple[float, flo
     """alpha-beta inverter error voltage, V, averaged over one PWM period.
 
     Each phase loses ``du * sign(i_x)`` to dead time and device drop (eq. 8-9, modelled as a
-    voltage per MODEL_NOTES s.1, sign smoothed by tanh over the PWM ripple scale), and gains
+    voltage per docs/MODEL.md §1, sign smoothed by tanh over the PWM ripple scale), and gains
     its leg's DC error (phase asymmetry). The Y-connected winding rejects the common mode, which
     the amplitude-invariant Clarke transform drops. The square-wave error produces the 6n +- 1
     phase (6n d-q) harmonics; the DC errors produce a 1st-order d-q harmonic.

@@ -2,7 +2,7 @@
 
 Every field carries its unit and its source in ``field(metadata=...)``: a paper table
 (Cui et al., *Actuators* 2025, 14, 386) or ``"assumed"`` with the reason. Values the paper
-omits follow ``shared/paper/MODEL_NOTES.md``. Derived quantities are properties.
+omits are stated in ``docs/MODEL.md``. Derived quantities are properties.
 
 Override through :func:`dataclasses.replace` (which rejects unknown names) or
 :meth:`IEDSParams.with_overrides` (dotted names, e.g. ``"inverter.dc_error_a"``), both of which
@@ -15,47 +15,16 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from . import layout as L
+from .fields import ParameterError, param, validate, with_overrides
 
-
-class ParameterError(ValueError):
-    """A parameter is outside its allowed range. The message names field, value and range."""
-
-
-def _f(value: float, unit: str, source: str, lo: float | None = None, hi: float | None = None,
-       lo_open: bool = False) -> Any:
-    """A dataclass field with unit, source and allowed range in its metadata."""
-    return field(default=value, metadata={"unit": unit, "source": source, "lo": lo, "hi": hi,
-                                          "lo_open": lo_open})
-
-
-def _validate(obj: Any, prefix: str) -> None:
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        md = f.metadata
-        name = f"{prefix}.{f.name}"
-        if isinstance(v, tuple):
-            vals = v
-        else:
-            vals = (v,)
-        for x in vals:
-            if not isinstance(x, (int, float)) or isinstance(x, bool):
-                raise ParameterError(f"{name} = {x!r}: must be a real number [{md.get('unit')}]")
-            if not math.isfinite(x):
-                raise ParameterError(f"{name} = {x!r}: must be finite [{md.get('unit')}]")
-            lo, hi = md.get("lo"), md.get("hi")
-            bad_lo = lo is not None and (x <= lo if md.get("lo_open") else x < lo)
-            bad_hi = hi is not None and x > hi
-            if bad_lo or bad_hi:
-                lb = "(" if md.get("lo_open") else "["
-                rng = f"{lb}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
-                raise ParameterError(
-                    f"{name} = {x!r} {md.get('unit')} is outside the allowed range {rng}"
-                )
+# The generic field machinery (unit, source, range, dotted overrides) is physics.fields,
+# shared with the controllers' gains and the agents' configs.
+_f = param
+_validate = validate
 
 
 @dataclass(frozen=True)
@@ -64,11 +33,11 @@ class MotorParams:
 
     pole_pairs: int = _f(4, "-", "Table 2", lo=1, hi=50)
     R_s: float = _f(0.012, "ohm",
-                    "assumed: MODEL_NOTES s.1, fits Table 2 (115 V, 30 N·m, 4775 rpm)",
+                    "assumed: docs/MODEL.md §1, fits Table 2 (115 V, 30 N·m, 4775 rpm)",
                     lo=0.0, lo_open=True)
-    L_d: float = _f(0.10e-3, "H", "assumed: MODEL_NOTES s.1", lo=0.0, lo_open=True)
-    L_q: float = _f(0.13e-3, "H", "assumed: MODEL_NOTES s.1", lo=0.0, lo_open=True)
-    psi_f: float = _f(0.028, "Wb", "assumed: MODEL_NOTES s.1 (56 V peak back-EMF at 4775 rpm)",
+    L_d: float = _f(0.10e-3, "H", "assumed: docs/MODEL.md §1", lo=0.0, lo_open=True)
+    L_q: float = _f(0.13e-3, "H", "assumed: docs/MODEL.md §1", lo=0.0, lo_open=True)
+    psi_f: float = _f(0.028, "Wb", "assumed: docs/MODEL.md §1 (56 V peak back-EMF at 4775 rpm)",
                       lo=0.0, lo_open=True)
     rated_torque: float = _f(30.0, "N·m", "Table 2", lo=0.0, lo_open=True)
     peak_torque: float = _f(110.0, "N·m", "Table 2", lo=0.0, lo_open=True)
@@ -97,21 +66,21 @@ class InverterParams:
     """Two-level voltage-source inverter and its non-idealities (Sec. 2.2.1-2.2.4, Table 2).
 
     The dead-time/device-drop error is a per-phase square wave ``-du * tanh(i_x / i_threshold)``
-    (eq. 8-9, modelled as a voltage, MODEL_NOTES s.1); the DC errors model an asymmetric leg
+    (eq. 8-9, modelled as a voltage, docs/MODEL.md §1); the DC errors model an asymmetric leg
     (a real 1st-order d-q current harmonic that the sensors see).
     """
 
     U_dc: float = _f(115.0, "V", "Table 2", lo=0.0, lo_open=True)
     f_sw: float = _f(10e3, "Hz", "Table 2", lo=1e3, hi=100e3)
     dead_time: float = _f(1.25e-6, "s", "Table 2", lo=0.0, hi=20e-6)
-    device_drop: float = _f(0.5, "V", "assumed: typical IGBT/diode drop, MODEL_NOTES s.1",
+    device_drop: float = _f(0.5, "V", "assumed: typical IGBT/diode drop, docs/MODEL.md §1",
                             lo=0.0, hi=10.0)
     deadtime_error_scale: float = _f(
         1.0, "-", "assumed: multiplies the physical T_d f_sw U_dc + V_device estimate; the paper "
-        "preset raises it (MODEL_NOTES s.1 calibration)", lo=0.0, hi=20.0)
+        "preset raises it (docs/MODEL.md §3 calibration)", lo=0.0, hi=20.0)
     i_threshold: float = _f(2.0, "A", "assumed: smoothing of sign(i), PWM ripple scale "
-                            "(MODEL_NOTES s.1)", lo=0.0, lo_open=True)
-    dc_error_a: float = _f(0.0, "V", "assumed: leg asymmetry of phase A (MODEL_NOTES s.1)",
+                            "(docs/MODEL.md §1)", lo=0.0, lo_open=True)
+    dc_error_a: float = _f(0.0, "V", "assumed: leg asymmetry of phase A (docs/MODEL.md §1)",
                            lo=-20.0, hi=20.0)
     dc_error_b: float = _f(0.0, "V", "assumed: leg asymmetry of phase B", lo=-20.0, hi=20.0)
     dc_error_c: float = _f(0.0, "V", "assumed: leg asymmetry of phase C", lo=-20.0, hi=20.0)
@@ -135,7 +104,7 @@ class InverterParams:
 class SensorParams:
     """Current sensing (eq. 10): offsets add to the sampled phase currents A and B."""
 
-    offset_a: float = _f(0.0, "A", "assumed: ideal sensor in the paper preset (MODEL_NOTES s.1)",
+    offset_a: float = _f(0.0, "A", "assumed: ideal sensor in the paper preset (docs/MODEL.md §3)",
                          lo=-50.0, hi=50.0)
     offset_b: float = _f(0.0, "A", "assumed: ideal sensor in the paper preset", lo=-50.0, hi=50.0)
 
@@ -145,14 +114,14 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class ControlParams:
-    """The drive's own field-oriented control (not given by the paper; MODEL_NOTES s.1)."""
+    """The drive's own field-oriented control (not given by the paper; docs/MODEL.md §2)."""
 
     f_control: float = _f(10e3, "Hz", "Table 2 (sampled at the switching frequency)",
                           lo=1e3, hi=100e3)
-    current_bandwidth_hz: float = _f(200.0, "Hz", "assumed: MODEL_NOTES s.1 calibration",
+    current_bandwidth_hz: float = _f(200.0, "Hz", "assumed: docs/MODEL.md §3 calibration",
                                      lo=1.0, hi=2000.0)
-    speed_kp: float = _f(5.0, "N·m·s/rad", "assumed: MODEL_NOTES s.1", lo=0.0, hi=1e4)
-    speed_ki: float = _f(10.0, "N·m/rad", "assumed: MODEL_NOTES s.1", lo=0.0, hi=1e6)
+    speed_kp: float = _f(5.0, "N·m·s/rad", "assumed: docs/MODEL.md §2", lo=0.0, hi=1e4)
+    speed_ki: float = _f(10.0, "N·m/rad", "assumed: docs/MODEL.md §2", lo=0.0, hi=1e6)
     delay_angle_comp: float = _f(
         1.5, "control periods", "assumed: standard compensation of the one-sample delay plus the "
         "half-period hold in the inverse Park transform", lo=0.0, hi=3.0)
@@ -211,7 +180,7 @@ class GearStageParams:
     zeta: float = _f(0.1, "-", "Sec. 2.3.2 (eq. 13); Table 6's damping values contradict eq. 13",
                      lo=0.0, hi=2.0)
     te_amplitude: float = _f(1e-9, "m", "Table 6 (1e-6 mm)", lo=0.0, hi=1e-3)
-    phase: float = _f(0.0, "rad", "assumed: mesh phase not given (MODEL_NOTES s.2)",
+    phase: float = _f(0.0, "rad", "assumed: mesh phase not given (docs/MODEL.md §4)",
                       lo=-100.0, hi=100.0)
     te_phase: float = _f(0.0, "rad", "assumed: not given", lo=-100.0, hi=100.0)
 
@@ -276,7 +245,7 @@ class GearStageParams:
 class ShaftParams:
     """Planar (x axial, y radial, z tangential) support of the three shafts (eq. 20-21, Table 7)."""
 
-    m_1: float = _f(1.0, "kg", "assumed: gear plus shaft (MODEL_NOTES s.2)", lo=0.0, lo_open=True)
+    m_1: float = _f(1.0, "kg", "assumed: gear plus shaft (docs/MODEL.md §4)", lo=0.0, lo_open=True)
     m_2: float = _f(2.5, "kg", "assumed: gears plus shaft", lo=0.0, lo_open=True)
     m_3: float = _f(8.0, "kg", "assumed: gear, differential and shaft", lo=0.0, lo_open=True)
     k_b1: float = _f(0.612e7, "N/m", "Table 7 (62/28, same in x, y, z)", lo=0.0, lo_open=True)
@@ -310,6 +279,15 @@ class IEDSParams:
         """Overall reduction motor -> differential, (45/19)(75/26) = 6.832."""
         return self.stage1.ratio * self.stage2.ratio
 
+    @property
+    def current_pi_gains(self) -> tuple[float, float, float, float]:
+        """The drive's d-q current-PI gains ``(K_p,d, K_p,q, K_i,d, K_i,q)`` [V/A, V/A, V/(A·s),
+        V/(A·s)]: ``K_p = w_c L``, ``K_i = w_c R_s``, ``w_c = 2 pi current_bandwidth_hz``
+        (docs/MODEL.md §2). The one formula, for the kernels, the baselines and their models."""
+        m = self.motor
+        wc = 2.0 * math.pi * self.control.current_bandwidth_hz
+        return wc * m.L_d, wc * m.L_q, wc * m.R_s, wc * m.R_s
+
     def with_overrides(self, overrides: dict[str, float] | None) -> IEDSParams:
         """Return a copy with dotted-name overrides, e.g. ``{"inverter.dc_error_a": 1.3}``.
 
@@ -317,27 +295,7 @@ class IEDSParams:
             ParameterError: unknown group or field (the message lists the allowed names), or a
                 value outside its range.
         """
-        if not overrides:
-            return self
-        groups: dict[str, dict[str, float]] = {}
-        names = {f.name for f in dataclasses.fields(self)}
-        for key, value in overrides.items():
-            if "." not in key:
-                raise ParameterError(
-                    f"parameter override {key!r}: use 'group.field' with group one of "
-                    f"{sorted(names)}")
-            g, fname = key.split(".", 1)
-            if g not in names:
-                raise ParameterError(
-                    f"parameter group {g!r} (in {key!r}) is unknown; allowed: {sorted(names)}")
-            sub = getattr(self, g)
-            allowed = sorted(f.name for f in dataclasses.fields(sub))
-            if fname not in allowed:
-                raise ParameterError(
-                    f"parameter {key!r} is unknown; fields of {g!r}: {allowed}")
-            groups.setdefault(g, {})[fname] = value
-        return dataclasses.replace(
-            self, **{g: dataclasses.replace(getattr(self, g), **kv) for g, kv in groups.items()})
+        return with_overrides(self, overrides)
 
     def as_dict(self) -> dict[str, dict[str, float]]:
         return dataclasses.asdict(self)
@@ -361,9 +319,7 @@ class IEDSParams:
         p[L.P_ITH] = inv.i_threshold
         p[L.P_DCA], p[L.P_DCB], p[L.P_DCC] = inv.dc_error_a, inv.dc_error_b, inv.dc_error_c
         p[L.P_OFFA], p[L.P_OFFB] = s.offset_a, s.offset_b
-        wc = 2.0 * math.pi * c.current_bandwidth_hz
-        p[L.P_KPD], p[L.P_KPQ] = wc * m.L_d, wc * m.L_q
-        p[L.P_KID], p[L.P_KIQ] = wc * m.R_s, wc * m.R_s
+        p[L.P_KPD], p[L.P_KPQ], p[L.P_KID], p[L.P_KIQ] = self.current_pi_gains
         p[L.P_KPW], p[L.P_KIW] = c.speed_kp, c.speed_ki
         p[L.P_KT] = m.K_t
         p[L.P_TMAX] = m.peak_torque
@@ -398,11 +354,12 @@ class IEDSParams:
             p[base + L.M_CPHI0] = math.cos(g.te_phase)
             p[base + L.M_SPHI0] = math.sin(g.te_phase)
             p[base + L.M_B] = g.b
-            # One direction vector n for projection and force (energy-consistent, MODEL_NOTES
-            # s.2): force on the driven gear per unit normal force, in the (x, y, z) frame of
-            # the shafts. Stage 1 meshes on the input side of the intermediate shaft, stage 2 on
-            # the output side, so the tangential components have opposite signs there and add
-            # on shaft 2 (eq. 20: F2t + F3t), while axial and radial ones oppose (F2a - F3a).
+            # One direction vector n for projection and force (energy-consistent,
+            # docs/MODEL.md §4): force on the driven gear per unit normal force, in the
+            # (x, y, z) frame of the shafts. Stage 1 meshes on the input side of the
+            # intermediate shaft, stage 2 on the output side, so the tangential components
+            # have opposite signs there and add on shaft 2 (eq. 20: F2t + F3t), while axial
+            # and radial ones oppose (F2a - F3a).
             sb = math.sin(g.beta_b)
             a = g.alpha_wt + a0
             sign_t = 1.0 if k == 0 else -1.0
@@ -437,7 +394,7 @@ def paper_preset() -> IEDSParams:
     """The calibrated "paper" preset used for Conditions 1 and 2.
 
     Its 1st-order source is a DC error in inverter phase A (seen by the sensors), with no sensor
-    offset (MODEL_NOTES s.1, "closest to the paper's current spectra" calibration): an effective
+    offset (docs/MODEL.md §3, "closest to the paper's current spectra" calibration): an effective
     dead-time error of about 4x the T_d f_sw U_dc estimate and a 200 Hz current loop. The DC
     error was tuned so that Condition 1 gives the paper's 2.37 N·m peak-to-peak ripple; this is
     a calibration, not a validation (see README).
@@ -449,7 +406,7 @@ def paper_preset() -> IEDSParams:
     )
 
 
-# Calibration constants of the paper preset (see paper_preset and benchmarks/calibrate.py).
+# Calibration constants of the paper preset (see paper_preset and docs/MODEL.md §3).
 PAPER_DEADTIME_SCALE = 7.75 / (1.25e-6 * 10e3 * 115.0 + 0.5)
 PAPER_DC_ERROR_A = 1.30
 
@@ -462,9 +419,3 @@ def get_preset(name: str) -> IEDSParams:
         return PRESETS[name]()
     except KeyError:
         raise ParameterError(f"preset {name!r} is unknown; allowed: {sorted(PRESETS)}") from None
-
-
-def field_table(obj: Any) -> list[tuple[str, Any, str, str]]:
-    """(name, value, unit, source) for every field of a parameter dataclass, for docs."""
-    return [(f.name, getattr(obj, f.name), f.metadata.get("unit", ""),
-             f.metadata.get("source", "")) for f in dataclasses.fields(obj)]

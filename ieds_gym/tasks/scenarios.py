@@ -120,7 +120,7 @@ def condition2(**kw: Any) -> Scenario:
 
 
 def sensor_offset(offset_a: float = 5.0, offset_b: float = 0.0, **kw: Any) -> Scenario:
-    """The paper preset plus a current-sensor offset (MODEL_NOTES s.1): ripple that a
+    """The paper preset plus a current-sensor offset (docs/MODEL.md §3): ripple that a
     controller reading only the measured currents cannot remove."""
     return Scenario("sensor_offset", 1000.0, 10.0,
                     overrides=(("sensor.offset_a", offset_a), ("sensor.offset_b", offset_b)),
