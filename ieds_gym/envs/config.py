@@ -57,6 +57,7 @@ class EnvArgs:
     dt: float = 10e-6
     render_mode: str | None = None
     record_periods: bool = False
+    integrator: str = "multirate"
 
 
 #: The argument names, in order.
@@ -134,6 +135,7 @@ class EnvConfig:
     n_substeps: int  # dt per control period
     n_steps: int  # agent steps per episode
     n_preroll: int  # control periods pre-rolled at reset
+    integrator: str  # layout.INTEGRATORS
 
     @property
     def n_action(self) -> int:
@@ -178,7 +180,7 @@ class EnvConfig:
         """Validate :class:`EnvArgs` (see :meth:`from_kwargs`)."""
         (reward_mode, scenario, episode_duration, action_period, action_mode, max_voltage,
          reward_weights, params, domain_randomization, bearing_directions, dt, render_mode,
-         record_periods) = (getattr(args, n) for n in ENV_ARGS)  # (shallow: no copies)
+         record_periods, integrator) = (getattr(args, n) for n in ENV_ARGS)  # (shallow)
         if reward_mode not in T.REWARD_MODES:
             raise ValueError(f"reward_mode = {reward_mode!r} is unknown; allowed: "
                              f"{list(T.REWARD_MODES)}")
@@ -207,6 +209,9 @@ class EnvConfig:
         if isinstance(dt, bool) or not isinstance(dt, (int, float)):
             raise ValueError(f"dt = {dt!r} s: must be a positive number of seconds")
         n_sub = check_dt(prm, float(dt))  # divides T_s, inside RK4's stability region
+        if integrator not in L.INTEGRATORS:
+            raise ValueError(f"integrator = {integrator!r} is unknown; allowed: "
+                             f"{list(L.INTEGRATORS)}")
         ts = prm.control.T_s
         if isinstance(action_period, bool) or not isinstance(action_period, (int, np.integer)) \
                 or not 1 <= int(action_period) <= 100_000:
@@ -268,7 +273,8 @@ class EnvConfig:
                    reward_weights=weights, params=prm,
                    randomization=rnd, bearing_directions=bearing_directions, dt=float(dt),
                    render_mode=render_mode, record_periods=record_periods, control_period=ts,
-                   n_substeps=n_sub, n_steps=n_steps, n_preroll=int(round(n_pre)))
+                   n_substeps=n_sub, n_steps=n_steps, n_preroll=int(round(n_pre)),
+                   integrator=integrator)
 
     def constants(self, p: np.ndarray) -> np.ndarray:
         """Lane constants (N_CONST,) for lowered parameters ``p``."""

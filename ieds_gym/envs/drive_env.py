@@ -57,8 +57,9 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     2025, 14, 386: a PMSM with its inverter non-idealities (dead time, phase asymmetry,
     current-sensor offsets) and field-oriented control (speed PI, d-q current PI, one-sample
     delay), driving a two-stage helical reducer with time-varying mesh stiffness and backlash,
-    three shafts on bearings, half-shafts, wheels and the vehicle body (36 states, RK4 at
-    `dt` = 10 µs, 10 sub-steps per 100 µs control period). The inverter's dead time produces
+    three shafts on bearings, half-shafts, wheels and the vehicle body (36 states; by default
+    the multirate integrator: electrical RK4 at 2 `dt` = 20 µs, mechanics velocity Verlet at
+    2 `dt` / 3, per 100 µs control period). The inverter's dead time produces
     6th- and 12th-order torque ripple, its phase asymmetry a 1st-order one. The agent is the
     harmonic current controller of the paper's Fig. 19: each step it adds a compensation
     voltage to the d and q current-loop outputs, and it is rewarded for a smooth
@@ -251,6 +252,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     | `dt`                   | float, s               | 10e-6          |
     | `render_mode`          | str or None            | None           |
     | `record_periods`       | bool                   | False          |
+    | `integrator`           | str                    | "multirate"    |
 
     - `reward_mode`: "torque_ripple" or "bearing_force" (the default weights above).
     - `scenario`: "condition1" (1000 rpm, 10 N·m), "condition2" (plus the 10 -> 30 N·m shock at
@@ -271,9 +273,12 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     - `domain_randomization`: True (ranges of `scenarios.Randomization()`) or a
       `Randomization`: parameter overrides redrawn at every reset, on top of `params`.
     - `bearing_directions`: bearing-force channels, "x", "y", "z", "xy", "xz", "yz" or "xyz".
-    - `dt`: RK4 step; must divide T_s and lie in RK4's stability region (<= 20 µs).
+    - `dt`: integration step; must divide T_s and lie in RK4's stability region (<= 20 µs).
     - `render_mode`: "rgb_array" (recent Te trace and spectrum, (480, 640, 3) uint8) or None.
     - `record_periods`: add `info["records"]`, the per-period records of the step.
+    - `integrator`: "multirate" (electrical RK4 at 2 `dt`, mechanics velocity Verlet at
+      2 `dt` / 3) or "rk4" (monolithic RK4 on all states at `dt`); see
+      `ieds_gym.physics.integrate`.
 
     The list of arguments with their defaults is `ieds_gym.envs.EnvArgs` (the signature of
     this class is built from it). Unknown arguments raise `TypeError` in Python's own words

@@ -117,7 +117,7 @@ def setup_lane(cfg: EnvConfig, rng: np.random.Generator,
         speed = op.get("speed_rpm", sc.speed_rpm)
         torque = op.get("torque_nm", sc.torque_nm)
     check_operating_point(params, speed, torque)
-    p = params.lower(cfg.dt)
+    p = params.lower(cfg.dt, cfg.integrator)
     x, c, base_ext = start_state(p, speed, torque)
     window = T.moving_mean_window(params.motor.pole_pairs, speed, cfg.control_period)
     s = np.zeros(K.N_LANE)
