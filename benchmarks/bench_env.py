@@ -3,7 +3,7 @@
 Measures, in one run:
 
 * the single env through ``gymnasium.make`` (TimeLimit, OrderEnforcing, PassiveEnvChecker) and
-  raw (``env.unwrapped``);
+  raw (``env.unwrapped``), with the default multirate integrator and with ``integrator="rk4"``;
 * the batched ``IEDSVectorEnv`` for N = 1, 16, 64 (env-steps/s = N x steps/s), and its SB3
   adapter;
 * gym-electric-motor's ``Cont-CC-PMSM-v0`` (same 100 us step, 4-state motor model only) when
@@ -134,6 +134,8 @@ def main() -> None:
     rows: list[tuple[str, int, float | None]] = []
     rows.append(("IEDSEnv via gymnasium.make (wrapped)", 1, bench_single(gym.make(ENV_ID), s, r)))
     rows.append(("IEDSEnv raw (env.unwrapped)", 1, bench_single(gym.make(ENV_ID).unwrapped, s, r)))
+    rows.append(("IEDSEnv raw, integrator='rk4'", 1,
+                 bench_single(gym.make(ENV_ID, integrator="rk4").unwrapped, s, r)))
     for n in (1, 16, 64):
         rows.append(("IEDSVectorEnv (one prange call per step)", n, bench_vector(n, s, r)))
     for n in (16, 64):

@@ -32,6 +32,12 @@ from .control import control_update, sample_into
 from .drivetrain import mechanical_derivs
 from .motor import electrical_derivs, torque
 
+# The two period kernels compile with numba's numpy error model: every divisor in the physics is
+# a validated positive parameter, so Python's zero-division check on each of the ~150 divisions
+# per period only costs time (about a quarter of the multirate period); a zero divisor would give
+# inf/nan, which check_state reports as a non-finite state. Results are bit-identical.
+_FAST = {"cache": True, "error_model": "numpy"}
+
 # rows of the per-lane work array
 _W_K1, _W_K2, _W_K3, _W_K4, _W_XT, _W_AUX, _W_AUX0, _W_K1_0 = 0, 1, 2, 3, 4, 5, 6, 7
 WORK_SHAPE = (8, L.N_STATE)
@@ -64,7 +70,7 @@ def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
     mechanical_derivs(x, te, ext, p, dx, aux)
 
 
-@njit(cache=True)
+@njit(**_FAST)
 def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, aux0) -> int:
     """Advance x in place by n_sub RK4 steps; aux0 gets the auxiliaries at the period start,
     ``work[_W_K1_0]`` the derivative there, ``work[_W_AUX]`` the auxiliaries at the final
@@ -110,7 +116,7 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
     return loss
 
 
-@njit(cache=True)
+@njit(**_FAST)
 def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     """Advance x in place over one control period with the multirate scheme (module
     docstring): ``n_e = p[P_NSUB_E]`` electrical RK4 steps, each spanning ``m`` of the
