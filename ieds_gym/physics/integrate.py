@@ -45,7 +45,15 @@ WORK_SHAPE = (8, L.N_STATE)
 N_MECH = 17
 
 
-@njit(cache=True)
+@njit(**_FAST)
+def _drivetrain(x, te: float, ext, p, dx, aux) -> None:
+    """``drivetrain.mechanical_derivs`` as one compiled function, for the once-per-period
+    evaluations (an inlined copy at each call site multiplies numba's compile time; the hot
+    loops keep theirs inlined: a call with array arguments costs far more than the inlining)."""
+    mechanical_derivs(x, te, ext, p, dx, aux)
+
+
+@njit(**_FAST)
 def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
     """Time derivative of the state, with held alpha-beta command and external torques.
 
@@ -112,7 +120,7 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
     # the mesh deflections of the final state (the last evaluation above was a stage)
-    mechanical_derivs(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, k1, aux)
+    _drivetrain(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, k1, aux)
     return loss
 
 
@@ -128,6 +136,7 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     """
     dx = work[_W_K1]  # derivative at the present positions: dx[X_OM0:], dx[X_V0:] accelerations
     vh = work[_W_K2]  # velocities after the first half kick (X_OM0.., X_V0.. entries used)
+    ke = work[_W_K4]  # the electrical stage derivatives: d in [0:4], q in [4:8]
     aux = work[_W_AUX, :L.N_AUX]
     n_e = int(p[L.P_NSUB_E])
     n_m = int(p[L.P_NSUB_M])
@@ -139,7 +148,7 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     b2 = p[L.P_MESH2 + L.M_B]
     # the period start: records, and the acceleration the first kick uses
     te0 = torque(x[L.X_ID], x[L.X_IQ], p)
-    mechanical_derivs(x, te0, ext, p, dx, aux)
+    _drivetrain(x, te0, ext, p, dx, aux)
     aux[L.A_TE] = te0
     for i in range(L.N_AUX):
         aux0[i] = aux[i]
@@ -149,24 +158,30 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     loss = 0
     step = 0
     for _ in range(n_e):
-        # electrical RK4 step over he with the rotor at its present speed and acceleration
-        # (stages 2 and 3 share the mid-step angle)
+        # electrical RK4 step over he with the rotor at its present speed and acceleration;
+        # one loop over the four stages (one inlined copy of the right-hand side: compile
+        # time), stages 2 and 3 sharing the mid-step angle
         th0 = pp * x[L.X_TH0]
         w0 = pp * x[L.X_OM0]
         a0 = pp * dx[L.X_OM0]
         i_d = x[L.X_ID]
         i_q = x[L.X_IQ]
-        t2 = 0.5 * he
-        k1d, k1q = electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th0), math.cos(th0), w0, p)
-        th = th0 + w0 * t2 + 0.5 * a0 * t2 * t2
-        sm = math.sin(th)
-        cm = math.cos(th)
-        wm = w0 + a0 * t2
-        k2d, k2q = electrical_derivs(i_d + t2 * k1d, i_q + t2 * k1q, u_a, u_b, sm, cm, wm, p)
-        k3d, k3q = electrical_derivs(i_d + t2 * k2d, i_q + t2 * k2q, u_a, u_b, sm, cm, wm, p)
-        th = th0 + w0 * he + 0.5 * a0 * he * he
-        k4d, k4q = electrical_derivs(i_d + he * k3d, i_q + he * k3q, u_a, u_b, math.sin(th),
-                                     math.cos(th), w0 + a0 * he, p)
+        kd = 0.0
+        kq = 0.0
+        sn = 0.0
+        cs = 1.0
+        for st in range(4):
+            tau = 0.0 if st == 0 else (he if st == 3 else 0.5 * he)
+            if st != 2:
+                th = th0 + w0 * tau + 0.5 * a0 * tau * tau
+                sn = math.sin(th)
+                cs = math.cos(th)
+            kd, kq = electrical_derivs(i_d + tau * kd, i_q + tau * kq, u_a, u_b, sn, cs,
+                                       w0 + a0 * tau, p)
+            ke[st] = kd
+            ke[4 + st] = kq
+        k1d, k2d, k3d, k4d = ke[0], ke[1], ke[2], ke[3]
+        k1q, k2q, k3q, k4q = ke[4], ke[5], ke[6], ke[7]
         for s in range(1, m + 1):
             if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
                 loss += 1  # the mesh state at the start of this mechanical step
