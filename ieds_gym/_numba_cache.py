@@ -62,6 +62,7 @@ def configure_numba_cache() -> None:
     if os.environ.get("IEDS_GYM_NUMBA_CACHE", "").lower() == "off":
         return
     from numba.core import caching
+    from numba.core import config as numba_config
 
     class KeyedCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
         """numba cache locator for this project's kernels: the keyed directory."""
@@ -69,18 +70,22 @@ def configure_numba_cache() -> None:
         def __init__(self, py_func, py_file):
             self._py_file = py_file
             self._lineno = py_func.__code__.co_firstlineno
-            self._cache_path = str(cache_dir() / self.get_suitable_cache_subpath(py_file))
+            root = cache_dir()
+            assert root is not None  # from_function declined otherwise
+            self._cache_path = str(root / self.get_suitable_cache_subpath(py_file))
 
         def get_cache_path(self):
             return self._cache_path
 
         @classmethod
         def from_function(cls, py_func, py_file):
-            if caching.config.CACHE_DIR or not _owned(py_file) or cache_dir() is None:
+            if getattr(numba_config, "CACHE_DIR", "") or not _owned(py_file) \
+                    or cache_dir() is None:
                 return None  # not ours, or the user chose a directory: numba decides
             return super().from_function(py_func, py_file)
 
-    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # renamed in numba 0.61
+    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
+    assert impl is not None, "numba.core.caching has neither CacheImpl nor _CacheImpl"
     classes = impl._locator_classes
     if not any(c.__name__ == "KeyedCacheLocator" for c in classes):
         classes.insert(0, KeyedCacheLocator)

@@ -35,6 +35,7 @@ def _build_scenario(args: argparse.Namespace):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """``ieds-gym simulate``: one scenario, optionally with a registered controller."""
     from .analysis.simulate import format_table, paper_comparison, run_scenario, save_run
     from .evaluation import registry
 
@@ -80,6 +81,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
+    """``ieds-gym leaderboard``: the registered (and user) policies on the frozen suite."""
     from .evaluation import registry
     from .evaluation.report import run_leaderboard
     from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
@@ -98,6 +100,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``ieds-gym evaluate``: one policy's metrics on one suite entry."""
     import json
     from pathlib import Path
 
@@ -142,7 +145,8 @@ def cmd_train(argv: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
+    """The ``ieds-gym`` argument parser (``train`` parses its own options)."""
+    ap = argparse.ArgumentParser(prog="ieds-gym", description=(__doc__ or "").splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
     sp = sub.add_parser("simulate", help="simulate a scenario and write signals, summary, figures")
     sp.add_argument("--scenario", default="condition1",
@@ -193,6 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``ieds-gym ARGS``; returns the exit status (2 on bad input)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["train"]:  # its own parser (see build_parser)
         return cmd_train(argv[1:])

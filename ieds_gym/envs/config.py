@@ -110,9 +110,10 @@ def max_episode_steps(episode_duration: float = DEFAULTS.episode_duration,
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Validated arguments of :class:`~ieds_gym.envs.drive_env.IEDSEnv` and
-    :class:`~ieds_gym.envs.vector.IEDSVectorEnv`, with the quantities derived from them.
+    """The validated arguments of the envs, with the quantities derived from them.
 
+    Shared by :class:`~ieds_gym.envs.drive_env.IEDSEnv` and
+    :class:`~ieds_gym.envs.vector.IEDSVectorEnv`.
     Build it with :meth:`from_kwargs`; see ``IEDSEnv`` for the meaning of each field.
     """
 

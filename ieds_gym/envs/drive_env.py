@@ -1,5 +1,6 @@
-"""The Gymnasium environment: one integrated electric drive, the action is the harmonic
-compensation voltage added to the current-loop outputs.
+"""The Gymnasium environment of one integrated electric drive.
+
+The action is the harmonic compensation voltage added to the current-loop outputs.
 
 The env is composed of the parts it shares with the batched
 :class:`~ieds_gym.envs.vector.IEDSVectorEnv`: its arguments (:mod:`ieds_gym.envs.config`),
@@ -50,7 +51,8 @@ def time_limit_conflict(env: gym.Env, n_steps: int, depth: int = 12) -> str | No
 
 
 class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
-    """
+    """An integrated electric drive whose agent adds a harmonic compensation voltage.
+
     ## Description
 
     An electric-vehicle integrated electric drive system (IEDS) after Cui et al., *Actuators*
@@ -425,8 +427,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ----------------------------------------------------------------------- render ---
     def render(self) -> np.ndarray | None:
-        """render_mode="rgb_array": the recent Te trace (up to 0.2 s) and its spectrum,
-        (480, 640, 3) uint8; render_mode=None: None."""
+        """The recent Te trace (up to 0.2 s) and its spectrum as an RGB frame.
+
+        Returns:
+            render_mode="rgb_array": a (480, 640, 3) uint8 frame; render_mode=None: None.
+        """
         if self._hist is None:
             return None
         cfg = self.config

@@ -151,6 +151,13 @@ def record_info(r: list[float]) -> dict[str, Any]:
     }
 
 
+def _rng(rngs: Sequence[np.random.Generator | None], i: int) -> np.random.Generator:
+    rng = rngs[i]
+    if rng is None:  # pragma: no cover - the envs seed a lane before they start it
+        raise RuntimeError(f"lane {i} has no np_random: seed it before starting it")
+    return rng
+
+
 class Lanes:
     """The per-lane arrays of N drives and the one path that starts episodes in them.
 
@@ -222,7 +229,7 @@ class Lanes:
         if cfg.deterministic and not op:
             if self._cache is None:
                 i = int(lanes[0])
-                self._load(i, setup_lane(cfg, rngs[i], op))
+                self._load(i, setup_lane(cfg, _rng(rngs, i), op))
                 self._preroll(lanes[:1])
                 if self.OUT[i, K.Q_STATUS] != L.ST_OK:
                     raise self._failure(i, f"the pre-roll of scenario {cfg.scenario_name!r} "
@@ -245,7 +252,7 @@ class Lanes:
                 self.overrides[i] = None
             return
         for i in lanes:
-            self._load(int(i), setup_lane(cfg, rngs[i], op))
+            self._load(int(i), setup_lane(cfg, _rng(rngs, i), op))
         pending = lanes
         for attempt in range(MAX_REDRAWS):
             self._preroll(pending)
@@ -258,7 +265,7 @@ class Lanes:
             if attempt == MAX_REDRAWS - 1:
                 break
             for i in pending:
-                self._load(int(i), setup_lane(cfg, rngs[i], op))
+                self._load(int(i), setup_lane(cfg, _rng(rngs, i), op))
         raise self._failure(int(pending[0]), f"{MAX_REDRAWS} drawn drives all failed in the "
                                              "pre-roll")
 

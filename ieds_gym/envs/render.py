@@ -17,7 +17,7 @@ class TeHistory:
         self.h = np.zeros((n, length))
         self.count = np.zeros(n, np.int64)
 
-    def clear(self, lanes: np.ndarray | slice) -> None:
+    def clear(self, lanes: int | np.ndarray | slice) -> None:
         """Forget the history of ``lanes`` (a new episode)."""
         self.count[lanes] = 0
 
@@ -57,7 +57,7 @@ def render_frame(te: np.ndarray, control_period: float, speed_rpm: float, pole_p
     if n >= 8:
         from scipy.signal import get_window
 
-        win = get_window("hann", n)  # periodic Hann, as the metrics use
+        win = np.asarray(get_window("hann", n))  # periodic Hann, as the metrics use
         amp = 2.0 * np.abs(np.fft.rfft((te - te.mean()) * win)) / win.sum()
         f = np.fft.rfftfreq(n, control_period)
         keep = f <= 1500.0

@@ -342,13 +342,18 @@ class IEDSVectorEnv(VectorEnv):
 
     # ----------------------------------------------------------------------- render ---
     def _push_history(self, active: np.ndarray) -> None:
+        hist = self._hist
+        assert hist is not None  # called with rendering on only
         te = self._ln.REC[:, :, L.R_TE]
         for i in np.flatnonzero(active):
-            self._hist.push(i, te[i, :int(self._ln.OUT[i, K.Q_NDONE])])
+            hist.push(int(i), te[i, :int(self._ln.OUT[i, K.Q_NDONE])])
 
     def render(self) -> tuple[np.ndarray, ...] | None:
-        """render_mode="rgb_array": one (480, 640, 3) uint8 frame per lane (recent Te trace and
-        its spectrum); render_mode=None: None."""
+        """The recent Te trace and its spectrum of every lane as RGB frames.
+
+        Returns:
+            render_mode="rgb_array": one (480, 640, 3) uint8 frame per lane; None otherwise.
+        """
         if self._hist is None:
             return None
         cfg = self.config

@@ -108,8 +108,13 @@ def get_policy(name: str, kinds: Sequence[str] | None = None) -> PolicySpec:
 
 
 def select(names: Sequence[str] | None = None, users: Sequence[str] = ()) -> list[PolicySpec]:
-    """The leaderboard's policies: the registered ones named (all when None, always with
-    :data:`REQUIRED`), then the user policies of :func:`user_policy`."""
+    """The leaderboard's policies.
+
+    Args:
+        names: the registered policies to include (all when None); :data:`REQUIRED` are
+            always in.
+        users: references for :func:`user_policy`, appended after the registered ones.
+    """
     specs = policies()
     if names:
         known = {s.name for s in specs}

@@ -18,7 +18,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 T = TypeVar("T")
 
@@ -63,7 +63,10 @@ def param(value: Any, unit: str, source: str, lo: float | None = None, hi: float
         value: the default (a tuple default is stored as is: tuples are immutable).
         unit: SI unit, or ``"-"``.
         source: where the value comes from (a paper table, or "assumed: " and the reason).
-        lo, hi, lo_open, hi_open: the allowed range of a number (or of each element of a tuple).
+        lo: lower bound of a number (or of each element of a tuple); None: unbounded.
+        hi: upper bound; None: unbounded.
+        lo_open: the lower bound is excluded.
+        hi_open: the upper bound is excluded.
         choices: the allowed values of a non-numeric field.
     """
     return field(default=value, metadata={
@@ -133,7 +136,7 @@ def with_overrides(obj: T, overrides: Mapping[str, Any] | None, what: str = "par
     if not overrides:
         return obj
     groups: dict[str, dict[str, Any]] = {}
-    names = sorted(f.name for f in dataclasses.fields(obj)  # type: ignore[arg-type]
+    names = sorted(f.name for f in dataclasses.fields(cast(Any, obj))
                    if dataclasses.is_dataclass(getattr(obj, f.name)))
     for key, value in overrides.items():
         if "." not in key:
@@ -146,8 +149,8 @@ def with_overrides(obj: T, overrides: Mapping[str, Any] | None, what: str = "par
         if fname not in allowed:
             raise ParameterError(f"{what} {key!r} is unknown; fields of {g!r}: {allowed}")
         groups.setdefault(g, {})[fname] = value
-    return dataclasses.replace(  # type: ignore[type-var]
-        obj, **{g: dataclasses.replace(getattr(obj, g), **kv) for g, kv in groups.items()})
+    new = {g: dataclasses.replace(getattr(obj, g), **kv) for g, kv in groups.items()}
+    return dataclasses.replace(cast(Any, obj), **new)
 
 
 __all__ = ["ParameterError", "Spec", "param", "spec_of", "validate", "with_overrides"]
