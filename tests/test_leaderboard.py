@@ -52,7 +52,7 @@ def test_suite_is_versioned_and_seeds_disjoint_from_training():
     assert "perturbed" in names and sum(n.startswith("op_") for n in names) == 9
     assert min(EVAL_SEEDS) > TRAINING_SEED_RANGE[1]
     assert min(EVAL_SEEDS) > TRAINING_EVAL_SEED_RANGE[1]
-    with pytest.raises(ValueError, match="not in suite v1; allowed"):
+    with pytest.raises(ValueError, match="not in suite v2; allowed"):
         get_entries(["nope"])
 
 
@@ -82,7 +82,7 @@ def test_tiny_leaderboard_is_reproducible_and_ranks(tmp_path):
     red = rec[("qpmr_ffhc", "Te_pp_reduction_pct")]
     assert red["mean"] > 10.0 and red["ci95_low"] <= red["mean"] <= red["ci95_high"]
     assert red["env_id"] == "ieds_gym/TorqueRipple-v0" and red["seeds"] == [3, 4]
-    assert "package_version" in red and red["suite_version"] == "v1"
+    assert "package_version" in red and red["suite_version"] == "v2"
     assert (tmp_path / "a" / "ranking.png").exists()
 
 

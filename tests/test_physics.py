@@ -19,7 +19,7 @@ from ieds_gym.physics.linear import linearized_mechanics
 from ieds_gym.physics.motor import clarke, inv_clarke, inv_park, park, torque
 from ieds_gym.physics.params import IEDSParams, ParameterError, paper_preset
 from ieds_gym.physics.simulator import Simulator
-from ieds_gym.tasks.scenarios import condition1, condition2
+from ieds_gym.tasks.scenarios import condition1, condition2_differential
 from ieds_gym.analysis.simulate import peak_frequency, run_scenario
 
 FIG = json.loads((Path(__file__).resolve().parents[2] / "shared" / "paper" /
@@ -263,8 +263,9 @@ def test_bad_parameters_raise_clear_errors(override, pattern):
 
 
 @pytest.mark.parametrize("speed, torque, pattern", [
-    (4775.0, 30.0, r"needs .* V, beyond the drive's voltage limit .* allowed speed at this "
-                   r"torque: \[50.0, \d+\] rpm"),
+    (4775.0, 60.0, r"needs .* V and .* A \(with field weakening.*beyond the drive's voltage "
+                   r"limit 63.1 V .* and current limit 654.8 A together; allowed torque: "
+                   r"\[0, 44.3\] N·m at this speed; allowed speed at this torque: \[50.0, \d+\] rpm"),
     (1000.0, 200.0, r"torque_nm = 200.0 N·m is outside the drive's current capability"),
     (10.0, 10.0, r"speed_rpm = 10.0 rpm is outside the allowed range \[50.0, 4775.0\]"),
     (float("nan"), 10.0, r"speed_rpm = nan"),
@@ -334,18 +335,19 @@ def test_equilibrium_start_settles_within_0p2s(cond1):
     assert early["Te_mean"] == pytest.approx(10.0, rel=0.01)
 
 
-def test_condition2_shock_intensifies_torsional_response():
-    res = run_scenario(condition2())
+def test_condition2_differential_shock_intensifies_torsional_response():
+    res = run_scenario(condition2_differential())
     sig = res.signals
     t = sig["t"]
     before = (t >= 0.3) & (t < 0.5)
     during = (t >= 0.5) & (t < 0.6)
     te_before = sig["Te"][before].mean()
     assert te_before == pytest.approx(10.0, rel=0.02)
-    assert sig["Te"][during].max() > 20.0  # the motor takes up the 10 -> 30 N·m step
+    assert sig["Te"][during].max() > 20.0  # the speed PI takes up most of the step
     for k in ("acc_m", "acc_1", "acc_3", "acc_4"):
         assert np.std(sig[k][during]) > 2.0 * np.std(sig[k][before]), k
     assert sig["F_mesh2"][during].max() > 1.5 * sig["F_mesh2"][before].max()
-    # steady contact before the shock; the sudden release of the load at 0.6 s may let the
-    # gears separate briefly (counted in contact_loss, as the simulator reports it)
+    # steady contact before the shock; the sudden release of the load at 0.6 s lets the
+    # gears separate briefly (both flanks open, counted in contact_loss)
     assert sig["contact_loss"][t < 0.5].sum() == 0
+    assert sig["contact_loss"][t >= 0.6].sum() > 0

@@ -24,7 +24,11 @@ from ..tasks.scenarios import (
     sensor_offset,
 )
 
-SUITE_VERSION = "v1"
+SUITE_VERSION = "v2"
+#: v2 (issue 9): condition2 is the paper's shock (load at the motor output answered by the torque
+#: demand; v1's step at the differential is the scenario condition2_differential); the held-out
+#: points span the field-weakening region (v1: 600/1500/2500 rpm x 5/15/25 N·m); every entry's
+#: mesh and bearing forces follow the corrected force directions (one frame rotation, coast flank).
 #: Published evaluation seeds (disjoint from training seeds and training-time evaluation seeds).
 EVAL_SEEDS: tuple[int, ...] = tuple(range(20_000, 20_010))
 QUICK_SEEDS: tuple[int, ...] = EVAL_SEEDS[:3]
@@ -34,9 +38,12 @@ TRAINING_EVAL_SEED_RANGE = (10_000, 10_999)
 #: Nuisance randomisation of the paper scenarios: the mesh phases (not given by the paper).
 NUISANCE = Randomization(ranges={"stage1.phase": (-math.pi, math.pi),
                                  "stage2.phase": (-math.pi, math.pi)})
-#: Held-out operating points: speeds x motor torques away from Condition 1 (1000 rpm, 10 N·m).
-HELDOUT_SPEEDS_RPM = (600.0, 1500.0, 2500.0)
-HELDOUT_TORQUES_NM = (5.0, 15.0, 25.0)
+#: Held-out operating points: speeds x motor torques away from Condition 1 (1000 rpm, 10 N·m),
+#: inside the drive's envelope; 4000 rpm at 15 and 30 N·m runs in field weakening.
+HELDOUT_SPEEDS_RPM = (600.0, 2500.0, 4000.0)
+HELDOUT_TORQUES_NM = (5.0, 15.0, 30.0)
+#: The held-out point of the quick suite.
+QUICK_HELDOUT = (2500.0, 15.0)
 
 
 @dataclass(frozen=True)
@@ -67,7 +74,7 @@ class SuiteEntry:
 
 
 def default_suite(quick: bool = False) -> list[SuiteEntry]:
-    """The v1 suite. ``quick`` keeps Conditions 1-2, sensor_offset, one held-out point and the
+    """The suite (``SUITE_VERSION``). ``quick`` keeps Conditions 1-2, sensor_offset, one held-out point and the
     perturbed drives (for the README's main command and CI-sized checks)."""
     entries = [
         SuiteEntry("condition1", condition1(), NUISANCE),
@@ -79,7 +86,7 @@ def default_suite(quick: bool = False) -> list[SuiteEntry]:
     ]
     points = [(s, t) for s in HELDOUT_SPEEDS_RPM for t in HELDOUT_TORQUES_NM]
     if quick:
-        points = [(1500.0, 15.0)]
+        points = [QUICK_HELDOUT]
     for s, t in points:
         entries.append(SuiteEntry(f"op_{s:g}rpm_{t:g}Nm", operating_point(s, t), NUISANCE,
                                   group="heldout"))

@@ -3,9 +3,11 @@ helical meshes (eq. 12-19) and supported by bearings (eq. 21).
 
 Sign convention (MODEL_NOTES s.2): every angle is positive in its part's own driven direction;
 the mesh force resists the driving gear and drives the driven gear; external torques are
-positive in the driven direction (a load is negative). Both meshes use one direction vector n
-for the projection of the shaft displacements (eq. 17) and for the force components (eq. 18),
-so the coupling derives from a potential and the stiffness matrix is symmetric.
+positive in the driven direction (a load is negative). Each flank of each mesh uses one
+direction vector n for the projection of the shaft displacements (eq. 17) and for the force
+components (eq. 18), so the coupling derives from a potential and the stiffness matrix is
+symmetric; the coast flank has its own (mirrored pressure angle), and the installation angle is
+one rotation of the y-z frame for both stages.
 
 Hand-written numba kernels: they run inside the integrator.
 """
@@ -20,11 +22,23 @@ from . import layout as L
 
 
 @njit(cache=True, inline="always")
-def mesh_force(x, p, base: int, ip: int, ig: int, sp: int, sg: int, aux, a_idx: int):
-    """Dynamic mesh force F (N) along the line of action and the mesh deflection delta (m).
+def mesh_force(x, p, base: int, nc: int, ip: int, ig: int, sp: int, sg: int, aux, a_idx: int):
+    """Dynamic mesh force F (N), its direction (nx, ny, nz) and the mesh deflection (m).
 
     Eq. 12 (stiffness), 13 (damping), 14 (transmission error), 15 (backlash), 16-17.
-    ``ip``/``ig`` are torsional DOF indices of driving/driven gear, ``sp``/``sg`` their shafts.
+    ``ip``/``ig`` are torsional DOF indices of driving/driven gear, ``sp``/``sg`` their shafts,
+    ``nc`` the parameter index of the coast-flank line of action. Each flank has its own line
+    of action, used for both the projection and the force (each flank derives from its own
+    potential, so the coupling stays symmetric): the drive flank when the deflection along it
+    exceeds b (F > 0), the coast flank, with the mirrored pressure angle, when the deflection
+    along it is below -b (F < 0); in between the teeth are apart (F = 0). A radial separation
+    of the shafts opens the backlash on both flanks, and the radial force of either contact
+    pushes the gears apart.
+
+    Returns:
+        (F, nx, ny, nz). ``aux[a_idx]`` gets the deflection of the flank in contact, or the
+        drive-flank deflection clipped to [-b, b] when neither is (|value| <= b exactly when
+        the mesh has lost contact).
     """
     th_p = x[L.X_TH0 + ip]
     w_p = x[L.X_OM0 + ip]
@@ -37,28 +51,41 @@ def mesh_force(x, p, base: int, ip: int, ig: int, sp: int, sg: int, aux, a_idx: 
     ea = p[base + L.M_EA]
     e = ea * (s * p[base + L.M_CPHI0] + c * p[base + L.M_SPHI0])
     de = ea * z * w_p * (c * p[base + L.M_CPHI0] - s * p[base + L.M_SPHI0])
-    nx = p[base + L.M_NX]
-    ny = p[base + L.M_NY]
-    nz = p[base + L.M_NZ]
     up = L.X_U0 + 3 * sp
     ug = L.X_U0 + 3 * sg
     vp = L.X_V0 + 3 * sp
     vg = L.X_V0 + 3 * sg
-    delta = (p[base + L.M_RBP] * th_p - p[base + L.M_RBG] * x[L.X_TH0 + ig]
-             + nx * (x[up] - x[ug]) + ny * (x[up + 1] - x[ug + 1]) + nz * (x[up + 2] - x[ug + 2])
-             - e)
-    ddelta = (p[base + L.M_RBP] * w_p - p[base + L.M_RBG] * x[L.X_OM0 + ig]
-              + nx * (x[vp] - x[vg]) + ny * (x[vp + 1] - x[vg + 1]) + nz * (x[vp + 2] - x[vg + 2])
-              - de)
+    dux = x[up] - x[ug]
+    duy = x[up + 1] - x[ug + 1]
+    duz = x[up + 2] - x[ug + 2]
+    dvx = x[vp] - x[vg]
+    dvy = x[vp + 1] - x[vg + 1]
+    dvz = x[vp + 2] - x[vg + 2]
+    # torsional parts; the sums below keep eq. 17's order of terms (same rounding as before)
+    rot = p[base + L.M_RBP] * th_p - p[base + L.M_RBG] * x[L.X_TH0 + ig]
+    drot = p[base + L.M_RBP] * w_p - p[base + L.M_RBG] * x[L.X_OM0 + ig]
     b = p[base + L.M_B]
+    nx = p[base + L.M_NX]
+    ny = p[base + L.M_NY]
+    nz = p[base + L.M_NZ]
+    delta = rot + nx * dux + ny * duy + nz * duz - e
     if delta > b:
+        ddelta = drot + nx * dvx + ny * dvy + nz * dvz - de
         f = km * (delta - b) + p[base + L.M_CCOEF] * math.sqrt(km) * ddelta
-    elif delta < -b:
-        f = km * (delta + b) + p[base + L.M_CCOEF] * math.sqrt(km) * ddelta
-    else:
-        f = 0.0  # inside the backlash: no contact, no force (damping only in contact)
-    aux[a_idx] = delta
-    return f
+        aux[a_idx] = delta
+        return f, nx, ny, nz
+    nx = p[nc]
+    ny = p[nc + 1]
+    nz = p[nc + 2]
+    delta_c = rot + nx * dux + ny * duy + nz * duz - e
+    if delta_c < -b:
+        ddelta = drot + nx * dvx + ny * dvy + nz * dvz - de
+        f = km * (delta_c + b) + p[base + L.M_CCOEF] * math.sqrt(km) * ddelta
+        aux[a_idx] = delta_c
+        return f, nx, ny, nz
+    # inside the backlash: no contact, no force (damping only in contact)
+    aux[a_idx] = max(-b, delta)
+    return 0.0, nx, ny, nz
 
 
 @njit(cache=True, inline="always")
@@ -79,8 +106,10 @@ def mechanical_derivs(x, te: float, ext, p, dx, aux):
         dx[L.X_U0 + i] = x[L.X_V0 + i]
     th = L.X_TH0
     om = L.X_OM0
-    f1 = mesh_force(x, p, L.P_MESH1, L.MESH1_P, L.MESH1_G, 0, 1, aux, L.A_DELTA1)
-    f2 = mesh_force(x, p, L.P_MESH2, L.MESH2_P, L.MESH2_G, 1, 2, aux, L.A_DELTA2)
+    f1, n1x, n1y, n1z = mesh_force(x, p, L.P_MESH1, L.P_NC1, L.MESH1_P, L.MESH1_G, 0, 1, aux,
+                                   L.A_DELTA1)
+    f2, n2x, n2y, n2z = mesh_force(x, p, L.P_MESH2, L.P_NC2, L.MESH2_P, L.MESH2_G, 1, 2, aux,
+                                   L.A_DELTA2)
     # shaft torques (spring-damper elements of eq. 11)
     t1 = p[L.P_K1] * (x[th] - x[th + 1]) + p[L.P_C1] * (x[om] - x[om + 1])
     t2 = p[L.P_K2] * (x[th + 2] - x[th + 3]) + p[L.P_C2] * (x[om + 2] - x[om + 3])
@@ -101,8 +130,6 @@ def mechanical_derivs(x, te: float, ext, p, dx, aux):
     dx[om + 7] = (tw1 + tw2 + ext[7]) / p[J + 7]
     # planar DOF (eq. 20): bearing reaction plus mesh force components (-F n on the driving
     # gear's shaft, +F n on the driven gear's shaft)
-    n1x, n1y, n1z = p[m1 + L.M_NX], p[m1 + L.M_NY], p[m1 + L.M_NZ]
-    n2x, n2y, n2z = p[m2 + L.M_NX], p[m2 + L.M_NY], p[m2 + L.M_NZ]
     for s in range(3):
         kb = p[L.P_KB0 + s]
         cb = p[L.P_CB0 + s]

@@ -1,10 +1,12 @@
 """Static-equilibrium start at an operating point (MODEL_NOTES s.3).
 
 Speeds along the ratio chain, shaft twists T/k, mesh deflections b + F/k_m (outside the
-backlash), bearing deflections F/k_b, i_q = T / (1.5 P_n psi_f), speed-PI integrator at the
-torque, current-PI integrators holding R_s i minus the mean inverter error, delay buffer
-preloaded. From here 0.1-0.2 s of simulation reaches the periodic steady state, instead of the
-5 s a naive start needs.
+backlash, on the flank of the torque's sign), bearing deflections F/k_b, the FOC's own current
+references for the torque and speed (i_q = T / (1.5 P_n psi_f) below the voltage limit, field
+weakening beyond it), speed-PI integrator at the torque, current-PI
+integrators holding R_s i minus the mean inverter error, delay buffer preloaded. From here
+0.1-0.2 s of simulation reaches the periodic steady state, instead of the 5 s a naive start
+needs.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import math
 import numpy as np
 
 from . import layout as L
+from .control import current_references
 from .motor import SQRT3
 
 
@@ -67,8 +70,9 @@ def equilibrium(p: np.ndarray, omega_m: float, torque: float, theta_m: float = 0
     t2 = f1 * r1g
     f2 = t2 / r2p
     t4 = f2 * r2g
-    n1 = p[m1 + L.M_NX:m1 + L.M_NZ + 1]
-    n2 = p[m2 + L.M_NX:m2 + L.M_NZ + 1]
+    # the flank in contact: drive for a positive torque, coast (own line of action) otherwise
+    n1 = p[m1 + L.M_NX:m1 + L.M_NZ + 1] if f1 >= 0 else p[L.P_NC1:L.P_NC1 + 3]
+    n2 = p[m2 + L.M_NX:m2 + L.M_NZ + 1] if f2 >= 0 else p[L.P_NC2:L.P_NC2 + 3]
     u = np.concatenate([-f1 * n1 / p[L.P_KB0], (f1 * n1 - f2 * n2) / p[L.P_KB0 + 1],
                         f2 * n2 / p[L.P_KB0 + 2]])
     x[L.X_U0:L.X_U0 + 9] = u
@@ -91,12 +95,11 @@ def equilibrium(p: np.ndarray, omega_m: float, torque: float, theta_m: float = 0
     x[th + 4] = (r2p * x[th + 3] + n2 @ (u[3:6] - u[6:9]) - e2 - d2) / r2g
     x[th + 5] = x[th + 6] = x[th + 4] - 0.5 * t4 / p[L.P_KS]
     x[th + 7] = x[th + 5] - 0.5 * t4 / p[L.P_KW]
-    # currents and controller
+    # currents and controller: the references the FOC computes for this torque and speed
     pp = p[L.P_POLE_PAIRS]
-    i_q = torque / (1.5 * pp * p[L.P_PSI])
-    i_d = 0.0
-    x[L.X_ID], x[L.X_IQ] = i_d, i_q
     w_e = pp * omega_m
+    i_d, i_q, _ = current_references(torque, w_e, p)
+    x[L.X_ID], x[L.X_IQ] = i_d, i_q
     ed, eq = mean_inverter_error_dq(p, i_d, i_q)
     c[L.C_INT_W] = torque
     c[L.C_INT_D] = p[L.P_RS] * i_d - ed
@@ -109,6 +112,7 @@ def equilibrium(p: np.ndarray, omega_m: float, torque: float, theta_m: float = 0
     c[L.C_CMD_A] = vd * math.cos(th_c) - vq * math.sin(th_c)
     c[L.C_CMD_B] = vd * math.sin(th_c) + vq * math.cos(th_c)
     c[L.C_WREF] = omega_m
+    c[L.C_ID_REF] = i_d
     c[L.C_IQ_REF] = i_q
     return x, c
 

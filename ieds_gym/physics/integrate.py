@@ -118,6 +118,7 @@ def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
     ``rec`` (N_REC,) receives the signals sampled at the period start (t_k = k T_s): true and
     sampled currents, Te, forces, accelerations. Returns a status code (layout.ST_*).
     """
+    c[L.C_TFF] = ext[L.E_TFF]
     control_update(x, c, p, comp_d, comp_q)
     ts = p[L.P_TS]
     dt = p[L.P_DT]

@@ -47,7 +47,8 @@ C_COMP_Q = 18
 C_SAT = 19  # 1.0 when the voltage limit was active this period
 C_K = 20  # index of the current control period (time = C_K * T_s)
 C_TE_EST = 21  # torque estimated from the sampled currents, N·m
-N_CTRL = 22
+C_TFF = 22  # torque demand fed forward this period (external input E_TFF), N·m
+N_CTRL = 23
 
 # Status codes returned by the kernels
 ST_OK, ST_NONFINITE, ST_OVERCURRENT, ST_MESH = 0, 1, 2, 3
@@ -57,8 +58,9 @@ STATUS_TEXT = {ST_OK: "ok", ST_NONFINITE: "state became non-finite",
 
 # -------------------------------------------------------------- external inputs (E) ---
 # External torques held over a control period, N·m, on each torsional DOF, positive in the
-# DOF's driven direction (a load is negative).
-N_EXT = 8
+# DOF's driven direction (a load is negative); then the vehicle's torque demand.
+E_TFF = 8  # torque demand added to the speed loop's output (feed-forward), N·m
+N_EXT = 9
 
 # --------------------------------------------------------------- per-period record (R) ---
 R_T = 0
@@ -116,11 +118,18 @@ M_CCOEF = 5  # 2 zeta sqrt(m_e), sqrt(kg)
 M_EA = 6  # TE amplitude, m
 M_CPHI, M_SPHI = 7, 8  # cos and sin of the stiffness phase
 M_B = 9  # half backlash, m
-M_NX, M_NY, M_NZ = 10, 11, 12  # line-of-action direction (force on the driven gear)
+M_NX, M_NY, M_NZ = 10, 11, 12  # drive-flank line of action (force on the driven gear)
 M_CPHI0, M_SPHI0 = 13, 14  # cos and sin of the TE phase
 MESH_BLOCK = 15
 P_IABORT = 79  # current magnitude that counts as physical failure, A
-N_PARAMS = 80
+P_IMAX = 80  # current limit of the reference generator, A
+P_UREF = 81  # steady-state voltage available to the references (field weakening), V
+P_EINV = 82  # mean inverter error at large current (fundamental, 4 du / pi), V
+P_FW = 83  # 1.0: field weakening beyond the voltage limit; 0.0: none
+P_MTPA = 84  # 1.0: MTPA references below the voltage limit; 0.0: i_d = 0
+P_NC1 = 85  # coast-flank line of action of stage 1 (x, y, z), force on the driven gear
+P_NC2 = 88  # coast-flank line of action of stage 2
+N_PARAMS = 91
 
 # Shaft and torsional DOF each gear sits on: (theta index, planar shaft index)
 MESH1_P, MESH1_G = 1, 2  # gear 1 (shaft 1) drives gear 2 (shaft 2)

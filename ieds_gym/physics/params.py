@@ -91,6 +91,12 @@ class MotorParams:
         """q-axis current at peak torque, A."""
         return self.peak_torque / self.K_t
 
+    @property
+    def i_max(self) -> float:
+        """Current limit of the drive, A: the current vector magnitude of the peak torque at
+        i_d = 0 (the inverter's rating follows the peak torque)."""
+        return self.i_peak
+
 
 @dataclass(frozen=True)
 class InverterParams:
@@ -159,7 +165,15 @@ class ControlParams:
     abort_current_factor: float = _f(
         2.0, "x peak current", "assumed: a current vector above twice the peak-torque current "
         "is a physical failure (the inverter would trip)", lo=1.0, hi=100.0)
-
+    field_weakening: int = _f(
+        1, "-", "assumed: an EV drive weakens the flux (i_d < 0) beyond the voltage limit, as "
+        "its rated point 4775 rpm / 30 N·m needs (Table 2); 1 on, 0 off", lo=0, hi=1)
+    mtpa: int = _f(
+        0, "-", "assumed: 0 keeps i_d* = 0 below the voltage limit as the paper's FOC; 1 uses "
+        "maximum torque per ampere (reluctance torque, L_d < L_q)", lo=0, hi=1)
+    voltage_fraction: float = _f(
+        0.95, "x U_dc/sqrt3", "assumed: the steady-state voltage leaves 5 % of the linear "
+        "modulation range to the current loop", lo=0.5, hi=1.0)
     def __post_init__(self) -> None:
         _validate(self, "control")
 
@@ -367,6 +381,13 @@ class IEDSParams:
         p[L.P_DT] = dt
         p[L.P_DELAY_COMP] = c.delay_angle_comp
         p[L.P_IABORT] = c.abort_current_factor * m.i_peak
+        p[L.P_IMAX] = m.i_max
+        p[L.P_UREF] = c.voltage_fraction * inv.u_max
+        # mean d-q inverter error at large current: the fundamental of the per-phase square
+        # wave, 4 du / pi, opposing the current vector (control.steady_voltage)
+        p[L.P_EINV] = 4.0 * inv.deadtime_error / math.pi
+        p[L.P_FW] = float(c.field_weakening)
+        p[L.P_MTPA] = float(c.mtpa)
         J = (d.J_m, d.J_1, d.J_2, d.J_3, d.J_4, d.J_w, d.J_w, d.J_v)
         p[L.P_J0:L.P_J0 + 8] = J
         p[L.P_K1], p[L.P_K2], p[L.P_KS], p[L.P_KW] = d.k_1, d.k_2, d.k_s, d.k_w
@@ -393,17 +414,22 @@ class IEDSParams:
             p[base + L.M_CPHI0] = math.cos(g.te_phase)
             p[base + L.M_SPHI0] = math.sin(g.te_phase)
             p[base + L.M_B] = g.b
-            # One direction vector n for projection and force (energy-consistent, MODEL_NOTES
-            # s.2): force on the driven gear per unit normal force, in the (x, y, z) frame of
-            # the shafts. Stage 1 meshes on the input side of the intermediate shaft, stage 2 on
-            # the output side, so the tangential components have opposite signs there and add
-            # on shaft 2 (eq. 20: F2t + F3t), while axial and radial ones oppose (F2a - F3a).
+            # One direction vector n per flank for projection and force (energy-consistent,
+            # MODEL_NOTES s.2): force on the driven gear per unit normal force, in the (x, y, z)
+            # frame of the shafts. Stage 1 meshes on the input side of the intermediate shaft,
+            # stage 2 on the output side, so the tangential components have opposite signs
+            # there and add on shaft 2 (eq. 20: F2t + F3t), while axial and radial ones oppose
+            # (F2a - F3a). The coast flank (deflection below -b) mirrors the pressure angle, so
+            # its radial component still pushes the gears apart. The installation angle a_a0
+            # is one rotation of the y-z frame, the same for both stages and both flanks.
             sb = math.sin(g.beta_b)
-            a = g.alpha_wt + a0
             sign_t = 1.0 if k == 0 else -1.0
-            p[base + L.M_NX] = sb
-            p[base + L.M_NY] = cb * math.sin(a)
-            p[base + L.M_NZ] = sign_t * cb * math.cos(a)
+            for off, sa in ((base + L.M_NX, 1.0), (L.P_NC1 + 3 * k, -1.0)):
+                ny0 = sa * cb * math.sin(g.alpha_wt)
+                nz0 = sign_t * cb * math.cos(g.alpha_wt)
+                p[off] = sb
+                p[off + 1] = ny0 * math.cos(a0) + nz0 * math.sin(a0)
+                p[off + 2] = nz0 * math.cos(a0) - ny0 * math.sin(a0)
         return p
 
 

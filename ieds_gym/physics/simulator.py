@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import layout as L
-from .control import sample_into
-from .equilibrium import equilibrium, load_torque_at_body, mean_inverter_error_dq
+from .control import current_references, sample_into, steady_voltage_dq
+from .equilibrium import equilibrium, load_torque_at_body
 from .integrate import WORK_SHAPE, run_lane
 from .linear import max_stable_dt
 from .params import IEDSParams, ParameterError
@@ -19,7 +19,6 @@ RPM = 2.0 * math.pi / 60.0
 LOAD_NODES = {"motor": 0, "gear1": 1, "gear2": 2, "gear3": 3, "differential": 4,
               "wheels": (5, 6), "body": 7}
 SPEED_RANGE_RPM = (50.0, None)  # upper bound: the motor's rated speed
-VOLTAGE_HEADROOM = 0.95  # steady-state voltage must leave 5 % for the current loop
 
 
 class DivergenceError(RuntimeError):
@@ -58,23 +57,37 @@ def check_dt(params: IEDSParams, dt: float) -> int:
     return n
 
 
-def steady_voltage(params: IEDSParams, speed_rpm: float, torque_nm: float) -> float:
-    """Magnitude (V) of the d-q voltage command the FOC needs in steady state with i_d = 0,
-    including the mean inverter error it must compensate."""
-    m = params.motor
-    w_e = m.pole_pairs * speed_rpm * RPM
-    i_q = torque_nm / m.K_t
-    ed, eq = mean_inverter_error_dq(params.lower(params.control.T_s), 0.0, i_q)
-    return math.hypot(-w_e * m.L_q * i_q - ed, m.R_s * i_q + w_e * m.psi_f - eq)
+def steady_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float,
+                           p: np.ndarray | None = None) -> tuple[float, float, float, bool]:
+    """The FOC's steady state at an operating point: (i_d, i_q) in A from the drive's own
+    reference law (``control.current_references``: i_d = 0 or MTPA, field weakening beyond the
+    voltage limit), the voltage magnitude (V) it needs with the mean inverter error, and whether
+    it is within the drive's voltage and current limits.
+
+    Args:
+        p: ``params.lower(...)``, to save re-lowering in loops.
+    """
+    if p is None:
+        p = params.lower(params.control.T_s)
+    w_e = params.motor.pole_pairs * speed_rpm * RPM
+    i_d, i_q, ok = current_references(float(torque_nm), w_e, p)
+    u_d, u_q = steady_voltage_dq(i_d, i_q, w_e, p)
+    return i_d, i_q, math.hypot(u_d, u_q), ok
 
 
 def check_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float) -> None:
     """Refuse operating points beyond the drive's speed, current or voltage capability.
 
+    The voltage and current limits act together: beyond the voltage limit the FOC weakens the
+    flux (``control.field_weakening``), which costs current, so the torque available falls
+    with speed (the drive's torque-speed envelope).
+
     Raises:
-        ParameterError: naming the field, the value and the allowed range.
+        ParameterError: naming the field, the value and the allowed range (for a point beyond
+            the envelope: the largest torque at this speed and the largest speed at this
+            torque).
     """
-    m, inv = params.motor, params.inverter
+    m, c = params.motor, params.control
     lo, hi = SPEED_RANGE_RPM[0], m.rated_speed_rpm
     if not (isinstance(speed_rpm, (int, float)) and math.isfinite(speed_rpm)
             and lo <= speed_rpm <= hi):
@@ -84,26 +97,44 @@ def check_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float
             and 0.0 <= torque_nm <= m.peak_torque):
         raise ParameterError(f"torque_nm = {torque_nm!r} N·m is outside the drive's current "
                              f"capability [0, {m.peak_torque}] N·m (peak torque)")
-    u_lim = VOLTAGE_HEADROOM * inv.u_max
-    u = steady_voltage(params, speed_rpm, torque_nm)
-    if u > u_lim:
-        a, b = 0.0, float(torque_nm)  # largest feasible torque at this speed
-        if steady_voltage(params, speed_rpm, 0.0) > u_lim:
-            t_txt = "none at this speed"
-        else:
-            for _ in range(40):
-                mid = 0.5 * (a + b)
-                a, b = (mid, b) if steady_voltage(params, speed_rpm, mid) <= u_lim else (a, mid)
-            t_txt = f"[0, {a:.1f}] N·m at this speed"
-        a, b = lo, float(speed_rpm)  # largest feasible speed at this torque
+    p = params.lower(c.T_s)
+    i_d, i_q, u, ok = steady_operating_point(params, speed_rpm, torque_nm, p)
+    if ok:
+        return
+    t_max = max_torque_at_speed(params, speed_rpm, p)
+    t_txt = "none at this speed" if t_max is None else f"[0, {t_max:.1f}] N·m at this speed"
+    a, b = lo, float(speed_rpm)  # largest feasible speed at this torque
+    if not steady_operating_point(params, lo, torque_nm, p)[3]:
+        s_txt = "none"
+    else:
         for _ in range(40):
             mid = 0.5 * (a + b)
-            a, b = (mid, b) if steady_voltage(params, mid, torque_nm) <= u_lim else (a, mid)
-        raise ParameterError(
-            f"operating point speed_rpm = {speed_rpm} rpm, torque_nm = {torque_nm} N·m needs "
-            f"{u:.1f} V, beyond the drive's voltage limit {u_lim:.1f} V ({VOLTAGE_HEADROOM:.0%} "
-            f"of U_dc/sqrt3, no field weakening); allowed torque: {t_txt}; allowed speed at "
-            f"this torque: [{lo}, {a:.0f}] rpm")
+            a, b = (mid, b) if steady_operating_point(params, mid, torque_nm, p)[3] else (a, mid)
+        s_txt = f"[{lo}, {a:.0f}] rpm"
+    fw = "with field weakening" if c.field_weakening else "no field weakening"
+    raise ParameterError(
+        f"operating point speed_rpm = {speed_rpm} rpm, torque_nm = {torque_nm} N·m needs "
+        f"{u:.1f} V and {math.hypot(i_d, i_q):.1f} A ({fw}: i_d = {i_d:.1f} A, "
+        f"i_q = {i_q:.1f} A), beyond the drive's voltage limit {p[L.P_UREF]:.1f} V "
+        f"({c.voltage_fraction:.0%} of U_dc/sqrt3) and current limit {m.i_max:.1f} A together; "
+        f"allowed torque: {t_txt}; allowed speed at this torque: {s_txt}")
+
+
+def max_torque_at_speed(params: IEDSParams, speed_rpm: float,
+                        p: np.ndarray | None = None) -> float | None:
+    """Largest steady motor torque (N·m) the drive reaches at this speed within its voltage and
+    current limits (bisection on the reference law), or None if not even zero torque."""
+    if p is None:
+        p = params.lower(params.control.T_s)
+    if not steady_operating_point(params, speed_rpm, 0.0, p)[3]:
+        return None
+    a, b = 0.0, float(params.motor.peak_torque)
+    if steady_operating_point(params, speed_rpm, b, p)[3]:
+        return b
+    for _ in range(40):
+        mid = 0.5 * (a + b)
+        a, b = (mid, b) if steady_operating_point(params, speed_rpm, mid, p)[3] else (a, mid)
+    return a
 
 
 @dataclass
@@ -160,7 +191,8 @@ class Simulator:
         Args:
             n_periods: number of 100 us control periods.
             comp: compensation voltage (n, 2) in V (d, q), or None for zero.
-            ext: external torques (n, 8) in N·m added to the steady body load, or None.
+            ext: external inputs (n, layout.N_EXT) added to the steady body load, or None:
+                torques in N·m on the 8 torsional DOF, then the torque demand (``E_TFF``).
             raise_on_divergence: raise DivergenceError (with the records so far) instead of
                 returning a RunResult with a non-zero status.
         """

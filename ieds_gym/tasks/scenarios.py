@@ -18,9 +18,10 @@ import numpy as np
 from ..physics import layout as L
 from ..physics.params import IEDSParams, ParameterError, get_preset
 
-# Torsional DOF where a load change can act. Condition 2's shock acts at the differential:
-# there the wheel-end load enters the reducer and the motor sees it through the stiff gears
-# (at the vehicle body the step is absorbed by the body's inertia and the soft tyres).
+# Torsional DOF where a load change can act. Condition 2's shock acts at the motor output (the
+# input shaft), where the paper states it; condition2_differential's at the differential, where
+# the wheel-end load enters the reducer (at the vehicle body a step is absorbed by the body's
+# inertia and the soft tyres).
 LOAD_NODES: dict[str, tuple[int, ...]] = {
     "motor": (0,), "input_shaft": (1,), "intermediate_shaft": (2,), "differential": (4,),
     "wheels": (5, 6), "body": (7,)}
@@ -29,12 +30,15 @@ LOAD_NODES: dict[str, tuple[int, ...]] = {
 @dataclass(frozen=True)
 class LoadStep:
     """A load change: ``delta_torque_nm`` (motor-side equivalent, N·m) from ``t_start`` for
-    ``duration`` s at ``node`` (one of LOAD_NODES)."""
+    ``duration`` s at ``node`` (one of LOAD_NODES). With ``feedforward`` the vehicle
+    controller answers it: the drive's torque demand (fed forward past the speed PI, layout
+    ``E_TFF``) rises by the same motor-side torque over the same interval."""
 
     t_start: float
     duration: float
     delta_torque_nm: float
     node: str = "differential"
+    feedforward: bool = False
 
     def __post_init__(self) -> None:
         if self.node not in LOAD_NODES:
@@ -89,7 +93,7 @@ class Scenario:
         return dataclasses.replace(self, **kw)
 
     def external_torque(self, p: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Load changes (n, 8) in N·m at the period start times ``t`` (the steady body load is
+        """Load changes (n, layout.N_EXT) in N·m at the period start times ``t`` (the steady body load is
         added by the simulator). Motor-side torques are scaled to the node by the gear ratio."""
         out = np.zeros((len(t), L.N_EXT))
         r1 = p[L.P_MESH1 + L.M_RBG] / p[L.P_MESH1 + L.M_RBP]
@@ -101,6 +105,8 @@ class Scenario:
             nodes = LOAD_NODES[st.node]
             for j in nodes:
                 out[on, j] -= st.delta_torque_nm * scale[st.node] / len(nodes)
+            if st.feedforward:
+                out[on, L.E_TFF] += st.delta_torque_nm
         return out
 
 
@@ -111,12 +117,30 @@ def condition1(**kw: Any) -> Scenario:
 
 
 def condition2(**kw: Any) -> Scenario:
-    """Paper Condition 2: Condition 1 plus a load shock 10 -> 30 N·m (motor side) at 0.5 s
-    for 0.1 s (Sec. 3.2.2), applied at the differential."""
+    """Paper Condition 2 (Sec. 3.2.2): Condition 1 plus a shock that raises the load torque at
+    the motor output from 10 to 30 N·m at 0.5 s for 0.1 s, at constant speed.
+
+    Load model: the shock acts at the motor output (the reducer's input shaft, the gear-1
+    node), and the vehicle's torque demand answers it with the same +20 N·m fed forward past
+    the speed PI (an EV drive's torque command; the paper's speed PI, unchanged, only trims),
+    so the motor torque follows 10 -> 30 N·m at near-constant speed; before the shock the
+    run is Condition 1 exactly. See docs/MODEL.md (Condition 2).
+    """
     return Scenario("condition2", 1000.0, 10.0, duration=1.0,
+                    load_steps=(LoadStep(0.5, 0.1, 20.0, "input_shaft", feedforward=True),),
+                    description="Condition 1 with a 10 -> 30 N·m load shock at the motor output "
+                    "at 0.5-0.6 s, answered by the torque demand (paper Condition 2)"
+                    ).replace(**kw)
+
+
+def condition2_differential(**kw: Any) -> Scenario:
+    """Condition 1 plus a 10 -> 30 N·m (motor-side) load step at the differential at 0.5 s for
+    0.1 s, with no torque demand: the speed PI alone answers it, so the motor torque lags
+    (about 24 N·m peak) while the drivetrain rings and the speed dips about 26 rpm."""
+    return Scenario("condition2_differential", 1000.0, 10.0, duration=1.0,
                     load_steps=(LoadStep(0.5, 0.1, 20.0, "differential"),),
-                    description="Condition 1 with a 10 -> 30 N·m (motor-side) load shock at "
-                    "0.5-0.6 s, applied at the differential").replace(**kw)
+                    description="Condition 1 with a 10 -> 30 N·m (motor-side) load step at the "
+                    "differential at 0.5-0.6 s, speed PI only").replace(**kw)
 
 
 def sensor_offset(offset_a: float = 5.0, offset_b: float = 0.0, **kw: Any) -> Scenario:
@@ -135,7 +159,8 @@ def operating_point(speed_rpm: float, torque_nm: float, duration: float = 1.0,
                     load_steps=load_steps, **kw)
 
 
-SCENARIOS = {"condition1": condition1, "condition2": condition2, "sensor_offset": sensor_offset}
+SCENARIOS = {"condition1": condition1, "condition2": condition2,
+             "condition2_differential": condition2_differential, "sensor_offset": sensor_offset}
 
 
 def get_scenario(name: str, **kw: Any) -> Scenario:
@@ -173,7 +198,9 @@ class Randomization:
         return {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in self.ranges.items()}
 
 
-# Operating-point range of scenario="random": speed (rpm) x motor torque (N·m), uniform,
-# restricted to points within the voltage limit.
-RANDOM_SPEED_RPM = (300.0, 3000.0)
-RANDOM_TORQUE_NM = (2.0, 25.0)
+# Operating-point range of scenario="random": speed (rpm) x motor torque (N·m), uniform, up to
+# the paper motor's rated speed and torque (Table 2: 4775 rpm, 30 N·m), which field weakening
+# puts inside its envelope (benchmarks/envelope.py); a drive whose envelope is smaller (other
+# parameters, control.field_weakening = 0) redraws the points its check refuses.
+RANDOM_SPEED_RPM = (300.0, 4775.0)
+RANDOM_TORQUE_NM = (2.0, 30.0)
