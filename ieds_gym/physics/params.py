@@ -361,8 +361,12 @@ class IEDSParams:
 
         Args:
             dt: integration step, s; must divide the control period exactly.
+
+        Raises:
+            ParameterError: dt does not divide the control period, or a slot of the layout
+                was left unwritten (every slot starts as NaN).
         """
-        p = np.zeros(L.N_PARAMS)
+        p = np.full(L.N_PARAMS, np.nan)
         m, inv, s, c, d = self.motor, self.inverter, self.sensor, self.control, self.drivetrain
         p[L.P_POLE_PAIRS] = m.pole_pairs
         p[L.P_RS], p[L.P_LD], p[L.P_LQ], p[L.P_PSI] = m.R_s, m.L_d, m.L_q, m.psi_f
@@ -379,6 +383,7 @@ class IEDSParams:
         p[L.P_TMAX] = m.peak_torque
         p[L.P_TS] = c.T_s
         p[L.P_DT] = dt
+        p[L.P_NSUB] = substeps(c.T_s, dt)
         p[L.P_DELAY_COMP] = c.delay_angle_comp
         p[L.P_IABORT] = c.abort_current_factor * m.i_peak
         p[L.P_IMAX] = m.i_max
@@ -424,13 +429,34 @@ class IEDSParams:
             # is one rotation of the y-z frame, the same for both stages and both flanks.
             sb = math.sin(g.beta_b)
             sign_t = 1.0 if k == 0 else -1.0
-            for off, sa in ((base + L.M_NX, 1.0), (L.P_NC1 + 3 * k, -1.0)):
+            for off, sa in ((base + L.M_NX, 1.0), ((L.P_NC1, L.P_NC2)[k], -1.0)):
                 ny0 = sa * cb * math.sin(g.alpha_wt)
                 nz0 = sign_t * cb * math.cos(g.alpha_wt)
                 p[off] = sb
                 p[off + 1] = ny0 * math.cos(a0) + nz0 * math.sin(a0)
                 p[off + 2] = nz0 * math.cos(a0) - ny0 * math.sin(a0)
+        unset = [L.PARAMS.names()[i] for i in np.flatnonzero(~np.isfinite(p))]
+        if unset:
+            raise ParameterError(f"lower(): parameter slots {unset} were not written (or are "
+                                 f"not finite); every slot of layout.PARAMS must be set")
         return p
+
+
+def substeps(T_s: float, dt: float) -> int:
+    """Integration sub-steps per control period, T_s / dt, checked to be a whole number.
+
+    Raises:
+        ParameterError: dt not a positive number, or not dividing T_s.
+    """
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt = {dt!r} s: must be a positive number of seconds")
+    ratio = T_s / dt
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-9 * ratio:
+        raise ParameterError(
+            f"dt = {dt!r} s does not divide the control period T_s = {T_s!r} s; allowed: T_s / n "
+            f"for integer n >= 1 (e.g. {T_s / 5:.3g}, {T_s / 10:.3g}, {T_s / 20:.3g} s)")
+    return n
 
 
 def paper_preset() -> IEDSParams:
