@@ -146,7 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     sp = sub.add_parser("simulate", help="simulate a scenario and write signals, summary, figures")
     sp.add_argument("--scenario", default="condition1",
-                    choices=["condition1", "condition2", "sensor_offset", "op"])
+                    choices=["condition1", "condition2", "condition2_differential",
+                             "sensor_offset", "op"])
     sp.add_argument("--speed-rpm", type=float, default=None)
     sp.add_argument("--torque-nm", type=float, default=None, help="motor-side load torque")
     sp.add_argument("--duration", type=float, default=None, help="simulated time [s]")

@@ -44,7 +44,7 @@ def test_simulate_operating_point_and_errors(tmp_path, capsys):
     s = json.loads((tmp_path / "op" / "summary.json").read_text())
     assert s["Te_mean"] == pytest.approx(20.0, rel=0.01)
     assert s["lines"]["f_s"]["freq_hz"] == pytest.approx(2000 * 4 / 60)
-    rc = main(["simulate", "--scenario", "op", "--speed-rpm", "4775", "--torque-nm", "30",
+    rc = main(["simulate", "--scenario", "op", "--speed-rpm", "4775", "--torque-nm", "60",
                "--out", str(tmp_path / "bad"), "--quiet"])
     assert rc == 2
     assert "beyond the drive's voltage limit" in capsys.readouterr().err

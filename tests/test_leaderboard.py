@@ -20,7 +20,7 @@ from ieds_gym.evaluation.suite import (
 )
 from ieds_gym.cli import main
 from ieds_gym.evaluation.registry import user_policy
-from ieds_gym.tasks.scenarios import condition1, condition2
+from ieds_gym.tasks.scenarios import condition1, condition2_differential
 
 
 class PFeedback:
@@ -43,7 +43,7 @@ class WrongShape:
 
 
 TINY = SuiteEntry("tiny", condition1(), NUISANCE, episode_duration=0.2, metric_start=0.05)
-TINY_SHOCK = SuiteEntry("tiny_shock", condition2(), NUISANCE, episode_duration=0.45,
+TINY_SHOCK = SuiteEntry("tiny_shock", condition2_differential(), NUISANCE, episode_duration=0.45,
                         metric_start=0.25, metric_end=0.45, highpass=True)
 
 

@@ -521,7 +521,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     so the first step is already in the periodic steady state. For scenarios without
     randomisation the pre-rolled start is computed once and cached, and the seed changes
     nothing. `scenario="random"` draws the operating point uniformly over
-    `scenarios.RANDOM_SPEED_RPM` x `scenarios.RANDOM_TORQUE_NM` = 300-3000 rpm x 2-25 N·m
+    `scenarios.RANDOM_SPEED_RPM` x `scenarios.RANDOM_TORQUE_NM` = 300-4775 rpm x 2-30 N·m
     (redrawn while `check_operating_point` refuses it); `domain_randomization` draws parameter
     overrides with `Randomization.sample(np_random)` (dead-time error, phase asymmetry, sensor
     offsets, mesh phases, motor constants; ranges in `scenarios.Randomization`). All draws come
@@ -586,8 +586,9 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     - `reward_mode`: "torque_ripple" or "bearing_force" (the default weights above).
     - `scenario`: "condition1" (1000 rpm, 10 N·m), "condition2" (plus the 10 -> 30 N·m shock at
-      0.5-0.6 s), "sensor_offset" (plus a 5 A phase-A sensor offset), "random", or a
-      `scenarios.Scenario`.
+      the motor output at 0.5-0.6 s, answered by the torque demand), "condition2_differential"
+      (the same step at the differential, speed PI only), "sensor_offset" (plus a 5 A phase-A
+      sensor offset), "random", or a `scenarios.Scenario`.
     - `episode_duration`: a whole number of agent steps (else `ValueError`); see Episode End
       for the registered TimeLimit.
     - `action_period`: control periods (100 µs) per agent step, in [1, 100000]; 1 = the agent

@@ -79,9 +79,11 @@ def default_suite(quick: bool = False) -> list[SuiteEntry]:
     entries = [
         SuiteEntry("condition1", condition1(), NUISANCE),
         # the shock acts at 0.5-0.6 s of simulation time = 0.3-0.4 s into the episode; the
-        # window (0.5-0.8 s of simulation time) covers it and the release
+        # window is its last 80 % (0.52-0.6 s of simulation time), where the motor torque
+        # holds 30 N·m: the ripple under the shock load (a high-pass would smear the torque
+        # step's edges into the window)
         SuiteEntry("condition2", condition2(), NUISANCE, episode_duration=0.6,
-                   metric_start=0.3, metric_end=0.6, highpass=True),
+                   metric_start=0.32, metric_end=0.4),
         SuiteEntry("sensor_offset", sensor_offset(), NUISANCE),
     ]
     points = [(s, t) for s in HELDOUT_SPEEDS_RPM for t in HELDOUT_TORQUES_NM]
