@@ -237,3 +237,27 @@ def test_params_fields_validate():
     with pytest.raises(ParameterError, match=r"control.mtpa = 2 - is outside"):
         paper_preset().with_overrides({"control.mtpa": 2})
     assert dataclasses.replace(paper_preset().control, field_weakening=0).field_weakening == 0
+
+
+def test_random_scenario_draws_over_the_envelope():
+    """scenario="random" draws up to the rated speed and torque; a field-weakening draw steps
+    like any other (finite, not terminated, mean torque held)."""
+    from ieds_gym.envs import IEDSEnv
+    from ieds_gym.tasks.scenarios import RANDOM_SPEED_RPM, RANDOM_TORQUE_NM
+
+    assert RANDOM_SPEED_RPM[1] == paper_preset().motor.rated_speed_rpm
+    assert RANDOM_TORQUE_NM[1] == paper_preset().motor.rated_torque
+    env = IEDSEnv(scenario="random", episode_duration=0.01)
+    speeds = []
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        speeds.append(info["speed_ref_rpm"])
+        check_operating_point(paper_preset(), info["speed_ref_rpm"], info["load_torque_nm"])
+    assert max(speeds) > 3000.0  # beyond v1's range (300-3000 rpm)
+    _, info = env.reset(seed=0, options={"speed_rpm": 4700.0, "torque_nm": 30.0})
+    te = []
+    for _ in range(100):
+        obs, _, terminated, _, info = env.step(np.zeros(2, np.float32))
+        assert not terminated and np.all(np.isfinite(obs))
+        te.append(info["Te"])
+    assert np.mean(te) == pytest.approx(30.0, rel=0.03)
