@@ -124,7 +124,7 @@ def condition2(**kw: Any) -> Scenario:
     node), and the vehicle's torque demand answers it with the same +20 N·m fed forward past
     the speed PI (an EV drive's torque command; the paper's speed PI, unchanged, only trims),
     so the motor torque follows 10 -> 30 N·m at near-constant speed; before the shock the
-    run is Condition 1 exactly. See docs/MODEL.md (Condition 2).
+    run is Condition 1 exactly. See docs/MODEL.md §9.4.
     """
     return Scenario("condition2", 1000.0, 10.0, duration=1.0,
                     load_steps=(LoadStep(0.5, 0.1, 20.0, "input_shaft", feedforward=True),),
@@ -144,7 +144,7 @@ def condition2_differential(**kw: Any) -> Scenario:
 
 
 def sensor_offset(offset_a: float = 5.0, offset_b: float = 0.0, **kw: Any) -> Scenario:
-    """The paper preset plus a current-sensor offset (MODEL_NOTES s.1): ripple that a
+    """The paper preset plus a current-sensor offset (docs/MODEL.md §3): ripple that a
     controller reading only the measured currents cannot remove."""
     return Scenario("sensor_offset", 1000.0, 10.0,
                     overrides=(("sensor.offset_a", offset_a), ("sensor.offset_b", offset_b)),
