@@ -102,7 +102,7 @@ def main() -> None:
     sc = ax.scatter(ss[np.isfinite(pp)], tt[np.isfinite(pp)], c=pp[np.isfinite(pp)], s=150,
                     marker="s", cmap="viridis")
     fig.colorbar(sc, ax=ax, label="Te peak-to-peak, plain drive [N·m]")
-    ax.scatter(ss[fw], tt[fw], s=30, marker="x", color="w", label="field weakening")
+    ax.scatter(ss[fw], tt[fw], s=30, marker="x", color="tab:orange", label="field weakening")
     ax.fill_between(s_fine, t_fine, 0.0, color="C0", alpha=0.12, label="allowed region")
     ax.plot(s_fine, t_fine, "k-", lw=1.5, label="envelope (voltage and current limits)")
     ax.plot([params.motor.rated_speed_rpm], [params.motor.rated_torque], "r*", ms=14,
