@@ -195,6 +195,17 @@ def paper_comparison(result: SimulationResult) -> list[tuple[str, str, str]]:
                      f"{s['F_mesh2_mean']:.1f} (T/(R_b cos b_b) = {s['F_mesh2_static']:.1f})"))
         rows.append(("mesh force p-p stage 1 / 2 [N]", "53.4 / 87.1",
                      f"{s['F_mesh1_pp']:.1f} / {s['F_mesh2_pp']:.1f}"))
+    if result.scenario.name == "condition2" and result.scenario.load_steps:
+        st = result.scenario.load_steps[0]  # the shock: its last 80 %, the speed from its start
+        t, te, n = result.signals["t"], result.signals["Te"], result.signals["speed_rpm"]
+        last = (t >= st.t_start + 0.2 * st.duration) & (t < st.t_start + st.duration)
+        if last.any():
+            before = n[t < st.t_start].mean()
+            after = n[t >= st.t_start]
+            rows.append(("Te over the shock's last 80 % [N·m]", "30",
+                         f"{te[last].mean():.2f} ({te[last].min():.2f} - {te[last].max():.2f})"))
+            rows.append(("speed during and after the shock [rpm]", "constant",
+                         f"{after.min() - before:+.1f} / {after.max() - before:+.1f}"))
     return rows
 
 
