@@ -20,7 +20,7 @@ from ieds_gym.evaluation.suite import (
 )
 from ieds_gym.cli import main
 from ieds_gym.evaluation.registry import user_policy
-from ieds_gym.tasks.scenarios import condition1, condition2
+from ieds_gym.tasks.scenarios import condition1, condition2_differential
 
 
 class PFeedback:
@@ -43,7 +43,7 @@ class WrongShape:
 
 
 TINY = SuiteEntry("tiny", condition1(), NUISANCE, episode_duration=0.2, metric_start=0.05)
-TINY_SHOCK = SuiteEntry("tiny_shock", condition2(), NUISANCE, episode_duration=0.45,
+TINY_SHOCK = SuiteEntry("tiny_shock", condition2_differential(), NUISANCE, episode_duration=0.45,
                         metric_start=0.25, metric_end=0.45, highpass=True)
 
 
@@ -53,7 +53,7 @@ def test_suite_is_versioned_and_seeds_disjoint_from_training():
     assert "perturbed" in names and sum(n.startswith("op_") for n in names) == 9
     assert min(EVAL_SEEDS) > TRAINING_SEED_RANGE[1]
     assert min(EVAL_SEEDS) > TRAINING_EVAL_SEED_RANGE[1]
-    with pytest.raises(ValueError, match="not in suite v1; allowed"):
+    with pytest.raises(ValueError, match="not in suite v2; allowed"):
         get_entries(["nope"])
 
 
@@ -83,7 +83,7 @@ def test_tiny_leaderboard_is_reproducible_and_ranks(tmp_path):
     red = rec[("qpmr_ffhc", "Te_pp_reduction_pct")]
     assert red["mean"] > 10.0 and red["ci95_low"] <= red["mean"] <= red["ci95_high"]
     assert red["env_id"] == "ieds_gym/TorqueRipple-v0" and red["seeds"] == [3, 4]
-    assert "package_version" in red and red["suite_version"] == "v1"
+    assert "package_version" in red and red["suite_version"] == "v2"
     assert (tmp_path / "a" / "ranking.png").exists()
 
 

@@ -139,6 +139,7 @@ C_COMP_Q = CTRL.add("comp_q", "V", "harmonic compensation voltage applied (input
 C_SAT = CTRL.add("sat", "-", "1 when the voltage limit was active this period", kind="i")
 C_K = CTRL.add("k", "-", "index of the current control period (time = k T_s)", kind="i")
 C_TE_EST = CTRL.add("Te_est", "N·m", "torque estimated from the sampled currents")
+C_TFF = CTRL.add("T_ff", "N·m", "torque demand fed forward this period (external input E_TFF)")
 N_CTRL = CTRL.size
 
 # Status codes returned by the kernels
@@ -149,8 +150,9 @@ STATUS_TEXT = {ST_OK: "ok", ST_NONFINITE: "state became non-finite",
 
 # -------------------------------------------------------------- external inputs (E) ---
 # External torques held over a control period, N·m, on each torsional DOF, positive in the
-# DOF's driven direction (a load is negative).
-N_EXT = len(TORSIONAL_NAMES)
+# DOF's driven direction (a load is negative); then the vehicle's torque demand.
+E_TFF = len(TORSIONAL_NAMES)  # torque demand added to the speed loop's output (feed-forward), N·m
+N_EXT = E_TFF + 1
 
 # --------------------------------------------------------------- per-period record (R) ---
 # Signals at the period start t_k = k T_s (except the counts, over the period).
@@ -201,7 +203,7 @@ M_EA = MESH.add("e_a", "m", "transmission-error amplitude")
 M_CPHI = MESH.add("cos_phi", "-", "cos of the stiffness phase")
 M_SPHI = MESH.add("sin_phi", "-", "sin of the stiffness phase")
 M_B = MESH.add("b", "m", "half backlash")
-M_NX = MESH.add("n_x", "-", "line-of-action direction (force on the driven gear), x")
+M_NX = MESH.add("n_x", "-", "drive-flank line of action (force on the driven gear), x")
 M_NY = MESH.add("n_y", "-", "line-of-action direction, y")
 M_NZ = MESH.add("n_z", "-", "line-of-action direction, z")
 M_CPHI0 = MESH.add("cos_phi0", "-", "cos of the TE phase")
@@ -256,6 +258,17 @@ P_NSUB_E = PARAMS.add("n_sub_e", "-", "electrical RK4 steps per control period o
 P_NSUB_M = PARAMS.add("n_sub_m", "-", "mechanical velocity-Verlet steps per control period of the "
                       "multirate integrator (a multiple of n_sub_e)", kind="i")
 P_INTEGRATOR = PARAMS.add("integrator", "-", "INTEGRATORS code of the scheme", kind="i")
+P_IMAX = PARAMS.add("i_max", "A", "current limit of the reference law")
+P_UREF = PARAMS.add("u_ref", "V", "steady-state voltage available to the references (field "
+                    "weakening limit)")
+P_EINV = PARAMS.add("e_inv", "V", "mean inverter error at large current (4 du / pi)")
+P_FW = PARAMS.add("field_weakening", "-", "1: field weakening beyond the voltage limit",
+                  kind="i")
+P_MTPA = PARAMS.add("mtpa", "-", "1: MTPA references below the voltage limit; 0: i_d = 0",
+                    kind="i")
+P_NC1 = PARAMS.add("n_coast1", "-", "coast-flank line of action of stage 1 (x, y, z), force "
+                   "on the driven gear", 3)
+P_NC2 = PARAMS.add("n_coast2", "-", "coast-flank line of action of stage 2", 3)
 N_PARAMS = PARAMS.size
 
 # Integration schemes (IEDSParams.lower(integrator=...), Simulator(integrator=...)): the
