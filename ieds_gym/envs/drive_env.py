@@ -1,5 +1,6 @@
-"""The Gymnasium environment: one integrated electric drive, the action is the harmonic
-compensation voltage added to the current-loop outputs.
+"""The Gymnasium environment of one integrated electric drive.
+
+The action is the harmonic compensation voltage added to the current-loop outputs.
 
 The env is composed of the parts it shares with the batched
 :class:`~ieds_gym.envs.vector.IEDSVectorEnv`: its arguments (:mod:`ieds_gym.envs.config`),
@@ -50,7 +51,8 @@ def time_limit_conflict(env: gym.Env, n_steps: int, depth: int = 12) -> str | No
 
 
 class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
-    """
+    """An integrated electric drive whose agent adds a harmonic compensation voltage.
+
     ## Description
 
     An electric-vehicle integrated electric drive system (IEDS) after Cui et al., *Actuators*
@@ -190,7 +192,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     so the first step is already in the periodic steady state. For scenarios without
     randomisation the pre-rolled start is computed once and cached, and the seed changes
     nothing. `scenario="random"` draws the operating point uniformly over
-    `scenarios.RANDOM_SPEED_RPM` x `scenarios.RANDOM_TORQUE_NM` = 300-3000 rpm x 2-25 N·m
+    `scenarios.RANDOM_SPEED_RPM` x `scenarios.RANDOM_TORQUE_NM` = 300-4775 rpm x 2-30 N·m
     (redrawn while `check_operating_point` refuses it); `domain_randomization` draws parameter
     overrides with `Randomization.sample(np_random)` (dead-time error, phase asymmetry, sensor
     offsets, mesh phases, motor constants; ranges in `scenarios.Randomization`). All draws come
@@ -256,8 +258,9 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     - `reward_mode`: "torque_ripple" or "bearing_force" (the default weights above).
     - `scenario`: "condition1" (1000 rpm, 10 N·m), "condition2" (plus the 10 -> 30 N·m shock at
-      0.5-0.6 s), "sensor_offset" (plus a 5 A phase-A sensor offset), "random", or a
-      `scenarios.Scenario`.
+      the motor output at 0.5-0.6 s, answered by the torque demand), "condition2_differential"
+      (the same step at the differential, speed PI only), "sensor_offset" (plus a 5 A phase-A
+      sensor offset), "random", or a `scenarios.Scenario`.
     - `episode_duration`: a whole number of agent steps (else `ValueError`); it sets the
       episode length (Episode End).
     - `action_period`: control periods (100 µs) per agent step, in [1, 100000]; 1 = the agent
@@ -430,8 +433,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ----------------------------------------------------------------------- render ---
     def render(self) -> np.ndarray | None:
-        """render_mode="rgb_array": the recent Te trace (up to 0.2 s) and its spectrum,
-        (480, 640, 3) uint8; render_mode=None: None."""
+        """The recent Te trace (up to 0.2 s) and its spectrum as an RGB frame.
+
+        Returns:
+            render_mode="rgb_array": a (480, 640, 3) uint8 frame; render_mode=None: None.
+        """
         if self._hist is None:
             return None
         cfg = self.config
