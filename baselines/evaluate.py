@@ -2,8 +2,8 @@
 the shock response of Condition 2 and the paper's RMSE quantities (Tables 10-12).
 
 All figures come from physical signals (true torque, true currents, forces) of two
-:class:`ieds_gym.analysis.simulate.SimulationResult` objects of the same scenario, sampled on the same
-time grid. Windows:
+:class:`ieds_gym.analysis.simulate.SimulationResult` objects of the same scenario, sampled on
+the same time grid. Windows:
 
 * steady scenarios (Condition 1, sensor offset, operating points): from
   :func:`baselines.run.metrics_start` (pre-roll + controller convergence) to the end, whole

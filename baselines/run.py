@@ -1,4 +1,4 @@
-"""Run a baseline controller on a scenario, closed loop, and summarise it as ieds_gym.analysis.simulate.
+"""Run a baseline controller on a scenario, closed loop; summarise it as analysis.simulate does.
 
 Three paths, all with the environment's timing and start (the drive pre-rolls with zero
 compensation for ``scenario.settle`` from its equilibrium, then the controller starts with fresh
@@ -14,12 +14,13 @@ and action, as the env passes them):
   the task's ``build_observation``, the policy's lane step), for tuning sweeps and the
   ablation; a test shows it equals the per-period path bit for bit.
 
-Each returns a :class:`ieds_gym.analysis.simulate.SimulationResult` built with ``records_to_signals``
-and ``summarize``, so the CLI writes the same outputs as for the uncompensated drive. The
-records cover the whole scenario from t = 0 (the pre-roll rows are those of the uncompensated
-drive, which they equal). The summary window starts :data:`HCC_CONVERGENCE_S` after the
-controller starts, so the steady state is measured, not the controller's convergence; the
-"without" result of :func:`run_with_controller` is summarised over the same window.
+Each returns a :class:`ieds_gym.analysis.simulate.SimulationResult` built with
+``records_to_signals`` and ``summarize``, so the CLI writes the same outputs as for the
+uncompensated drive. The records cover the whole scenario from t = 0 (the pre-roll rows are
+those of the uncompensated drive, which they equal). The summary window starts
+:data:`HCC_CONVERGENCE_S` after the controller starts, so the steady state is measured, not the
+controller's convergence; the "without" result of :func:`run_with_controller` is summarised
+over the same window.
 """
 
 from __future__ import annotations
@@ -31,10 +32,6 @@ import numpy as np
 from numba import njit
 
 from ieds_gym import tasks as T
-from ieds_gym.physics import layout as L
-from ieds_gym.physics.integrate import WORK_SHAPE, step_period
-from ieds_gym.physics.simulator import Simulator
-from ieds_gym.tasks.scenarios import Scenario
 from ieds_gym.analysis.simulate import (
     SimulationResult,
     records_to_signals,
@@ -42,6 +39,10 @@ from ieds_gym.analysis.simulate import (
     run_scenario,
     summarize,
 )
+from ieds_gym.physics import layout as L
+from ieds_gym.physics.integrate import WORK_SHAPE, step_period
+from ieds_gym.physics.simulator import Simulator
+from ieds_gym.tasks.scenarios import Scenario
 
 from . import hcc_policy_kernel as K
 from .gains import HCCConfig, get_config
@@ -279,7 +280,8 @@ def run_with_controller(scenario: Scenario, controller: str, dt: float = 10e-6, 
             ``"simulator"`` or ``"fast"``.
 
     Returns:
-        ``(result_with, result_without)``; "without" is :func:`ieds_gym.analysis.simulate.run_scenario`.
+        ``(result_with, result_without)``; "without" is
+        :func:`ieds_gym.analysis.simulate.run_scenario`.
     """
     config = get_config(controller)
     params = scenario.params()

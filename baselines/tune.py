@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from ieds_gym.analysis.simulate import format_table, run_scenario, summarize
 from ieds_gym.physics import layout as L
 from ieds_gym.tasks.scenarios import LoadStep, Scenario, condition1, operating_point
-from ieds_gym.analysis.simulate import format_table, run_scenario, summarize
 
 from .evaluate import harmonic
 from .gains import (

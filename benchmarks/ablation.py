@@ -26,8 +26,8 @@ from baselines.evaluate import PAPER_RMSE, RMSE_KEYS, pair_figures
 from baselines.gains import get_config
 from baselines.policies import HCCPolicy
 from baselines.run import _nominal, metrics_start, run_config_fast, run_policy_env
-from ieds_gym.tasks.scenarios import get_scenario
 from ieds_gym.analysis.simulate import run_scenario, summarize
+from ieds_gym.tasks.scenarios import get_scenario
 
 CONTROLLERS = ("none", "qpmr", "ffhc", "qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 LABELS = {"none": "none", "qpmr": "QPMR", "ffhc": "FFHC", "qpmr_ffhc": "QPMR+FFHC (paper)",

@@ -21,9 +21,9 @@ from baselines.run import (
     run_with_controller,
 )
 from ieds_gym import tasks as T
+from ieds_gym.analysis.simulate import run_scenario, summarize
 from ieds_gym.physics import layout as L
 from ieds_gym.tasks.scenarios import condition1, condition2, sensor_offset
-from ieds_gym.analysis.simulate import run_scenario, summarize
 
 # ------------------------------------------------------------------- policy contract ---
 

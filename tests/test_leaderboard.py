@@ -7,7 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from ieds_gym.cli import main
 from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
+from ieds_gym.evaluation.registry import user_policy
 from ieds_gym.evaluation.report import run_leaderboard
 from ieds_gym.evaluation.suite import (
     EVAL_SEEDS,
@@ -18,8 +20,6 @@ from ieds_gym.evaluation.suite import (
     default_suite,
     get_entries,
 )
-from ieds_gym.cli import main
-from ieds_gym.evaluation.registry import user_policy
 from ieds_gym.tasks.scenarios import condition1, condition2
 
 

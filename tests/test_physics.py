@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ieds_gym.analysis import metrics
+from ieds_gym.analysis.simulate import peak_frequency, run_scenario
 from ieds_gym.physics import layout as L
 from ieds_gym.physics.control import control_update
 from ieds_gym.physics.integrate import WORK_SHAPE, rhs, rk4_period, run_lane
@@ -20,7 +21,6 @@ from ieds_gym.physics.motor import clarke, inv_clarke, inv_park, park, torque
 from ieds_gym.physics.params import IEDSParams, ParameterError, paper_preset
 from ieds_gym.physics.simulator import Simulator
 from ieds_gym.tasks.scenarios import condition1, condition2
-from ieds_gym.analysis.simulate import peak_frequency, run_scenario
 
 FIG = json.loads((Path(__file__).resolve().parents[2] / "shared" / "paper" /
                   "paper_figures.json").read_text()) if (

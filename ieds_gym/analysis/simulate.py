@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from . import metrics
 from ..physics import layout as L
 from ..physics.simulator import DivergenceError, Simulator
 from ..tasks.scenarios import Scenario
+from . import metrics
 
 PAPER_FIGURES_NOTE = ("paper: Cui et al. 2025, Sec. 3.2.1, 4.2.1 and Table 8; mean mesh forces "
                       "in the paper follow its eq. 18-19, which inflate them (docs/MODEL.md §8)")
@@ -79,8 +79,11 @@ def peak_frequency(t: np.ndarray, x: np.ndarray, f0: float, rel: float = 0.03) -
 
 def summarize(scenario: Scenario, sig: dict[str, np.ndarray],
               t_start: float | None = None, t_end: float | None = None) -> dict[str, Any]:
-    """Metrics over whole electrical periods from ``t_start`` (default: the scenario's settle
-    time) to ``t_end``: torque mean / p-p / AC RMS and lines, mesh- and bearing-force stats."""
+    """Metrics over whole electrical periods from ``t_start`` to ``t_end``.
+
+    ``t_start`` defaults to the scenario's settle time. The metrics: torque mean / p-p / AC RMS
+    and lines, mesh- and bearing-force stats.
+    """
     p = scenario.params()
     f_e = p.motor.pole_pairs * scenario.speed_rpm / 60.0
     t = sig["t"]
@@ -199,6 +202,7 @@ def paper_comparison(result: SimulationResult) -> list[tuple[str, str, str]]:
 
 
 def format_table(rows: list[tuple[str, ...]], header: tuple[str, ...]) -> str:
+    """A plain-text table of ``rows`` under ``header``, columns padded to their widest cell."""
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
     line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
     out = [line, "  ".join("-" * w for w in widths)]
@@ -218,7 +222,7 @@ def save_run(result: SimulationResult, out_dir: str | Path, figures: bool = True
     """Write signals.npz, summary.json and (optionally) PNG figures into out_dir."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out / "signals.npz", **result.signals)
+    np.savez_compressed(out / "signals.npz", **result.signals)  # pyright: ignore[reportArgumentType]
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2,
                                                  default=_json_default))
     if figures and len(result.signals["t"]) > 10:

@@ -108,7 +108,14 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     """Advance one drive by ``n_periods`` control periods with the action held.
 
     Args:
-        s, k, work, buf, seg, rec, obs, out: the lane's arrays (module docstring).
+        s: the lane state (N_LANE,), updated in place (module docstring for all arrays).
+        k: the lane constants (N_CONST,).
+        work: the physics scratch (WORK_SHAPE).
+        buf: the circular buffers of the reward's moving means (N_CH, cap).
+        seg: the external-torque segments (n_seg, SEG_COLS).
+        rec: the per-period records (cap_rec, N_REC), written.
+        obs: the observation (N_OBS,) float32, written.
+        out: the step's outputs (N_OUT,), written.
         a: the action, float64, elements in [-1, 1] (clipped here). MODE_DQ: (a_d, a_q), times
             max_voltage = the compensation voltage added to the d and q current-loop outputs,
             V. MODE_HARMONIC: the 12 coefficients of ``tasks.HARMONIC_ACTION_NAMES``; each
@@ -251,8 +258,10 @@ def batch_step(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, 
 
 @njit(cache=True)
 def all_finite(a) -> bool:
-    """True when every element of the action array is finite (cheaper than numpy's
-    ufunc reductions on small arrays)."""
+    """True when every element of the action array is finite.
+
+    Cheaper than numpy's ufunc reductions on small arrays.
+    """
     for v in a.flat:
         if not math.isfinite(v):
             return False

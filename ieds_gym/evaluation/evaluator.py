@@ -58,6 +58,7 @@ class ZeroPolicy:
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Zero actions of the observation's batch shape; the state passes through."""
         obs = np.asarray(observation)
         n = obs.shape[0] if obs.ndim == 2 else 1
         a = np.zeros((n, self.action_dim), np.float32)
@@ -103,7 +104,7 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     if not callable(getattr(policy, "predict", None)):
         raise PolicyError(f"policy {spec.name!r} ({type(policy).__name__}) has no predict("
                           "observation, state, episode_start, deterministic) method")
-    dim = int(venv.single_action_space.shape[0])
+    dim = venv.config.n_action
     obs, _ = venv.reset(seed=[int(s) for s in seeds])
     state = None
     start = np.ones(n, bool)
@@ -210,8 +211,11 @@ def evaluate(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
 
 def add_paired_metrics(rows: dict[str, list[dict[str, Any]]], none: str = "none",
                        reference: str = "qpmr_ffhc") -> None:
-    """Add ``Te_pp_reduction_pct`` (vs no compensation, same seed) and ``score``
-    (0 = none, 1 = QPMR+FFHC, on Te p-p) to every row, in place."""
+    """Add ``Te_pp_reduction_pct`` and ``score`` to every row, in place.
+
+    ``Te_pp_reduction_pct`` is against no compensation on the same seed; ``score`` is 0 for
+    none and 1 for QPMR+FFHC, on Te p-p.
+    """
     base = {r["seed"]: r for r in rows.get(none, [])}
     ref = {r["seed"]: r for r in rows.get(reference, [])}
     for name, rs in rows.items():
@@ -228,5 +232,6 @@ def add_paired_metrics(rows: dict[str, list[dict[str, Any]]], none: str = "none"
         _ = name
 
 
-def finite(values: Sequence[float]) -> list[float]:
+def finite(values: Sequence[float | None]) -> list[float]:
+    """The values that are neither None nor NaN/inf, as floats."""
     return [float(v) for v in values if v is not None and math.isfinite(v)]

@@ -69,6 +69,7 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
 def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
               policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
               seeds: Sequence[int], env_id: str) -> dict[str, Any]:
+    """The leaderboard result (records per policy, entry and metric, and meta) from the rows."""
     records = []
     for entry in entries:
         for spec in policies:
@@ -118,6 +119,7 @@ def _fmt(rec: dict[str, Any] | None, digits: int = 2) -> str:
 
 
 def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
+    """The leaderboard as Markdown tables."""
     recs = {(r["policy"], r["scenario"], r["metric"]): r for r in result["records"]}
     meta = result["meta"]
     pols = [o["policy"] for o in result["overall"]]
@@ -160,6 +162,7 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
 def write_outputs(result: dict[str, Any], per_entry: dict[str, Any],
                   policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
                   out: Path) -> None:
+    """Write the leaderboard's JSON, Markdown and figures to ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "leaderboard.json").write_text(json.dumps(result, indent=1, sort_keys=True))
     (out / "leaderboard.md").write_text(markdown(result, entries))
@@ -168,6 +171,7 @@ def write_outputs(result: dict[str, Any], per_entry: dict[str, Any],
 
 
 def plot_ranking(result: dict[str, Any], path: Path) -> None:
+    """Write the ranking figure to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")

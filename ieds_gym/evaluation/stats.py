@@ -43,7 +43,8 @@ def mean_ci(x: Sequence[float], confidence: float = 0.95,
     res = stats.bootstrap((a,), lambda s, axis=-1: np.apply_along_axis(fn, axis, s)
                           if statistic == "iqm" else np.mean(s, axis=axis),
                           n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=confidence,
-                          method="percentile", random_state=BOOTSTRAP_SEED, vectorized=True)
+                          method="percentile", random_state=BOOTSTRAP_SEED,  # pyright: ignore
+                          vectorized=True)
     lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
     return point, lo, hi
 

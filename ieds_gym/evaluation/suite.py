@@ -67,8 +67,11 @@ class SuiteEntry:
 
 
 def default_suite(quick: bool = False) -> list[SuiteEntry]:
-    """The v1 suite. ``quick`` keeps Conditions 1-2, sensor_offset, one held-out point and the
-    perturbed drives (for the README's main command and CI-sized checks)."""
+    """The v1 suite.
+
+    ``quick`` keeps Conditions 1-2, sensor_offset, one held-out point and the perturbed drives
+    (for the README's main command and CI-sized checks).
+    """
     entries = [
         SuiteEntry("condition1", condition1(), NUISANCE),
         # the shock acts at 0.5-0.6 s of simulation time = 0.3-0.4 s into the episode; the

@@ -19,8 +19,11 @@ from .motor import SQRT3, inv_clarke, inv_park, inverter_error_ab, sample_curren
 
 @njit(cache=True, inline="always")
 def _measure(x, p):
-    """What the drive samples at state x: electrical angle, speed, sin/cos, true phase
-    currents and the sensed (offset-corrupted) d-q currents."""
+    """What the drive samples at state x.
+
+    The electrical angle, speed, sin/cos, true phase currents and the sensed
+    (offset-corrupted) d-q currents.
+    """
     th_e = p[L.P_POLE_PAIRS] * x[L.X_TH0]
     w_m = x[L.X_OM0]
     s = math.sin(th_e)
@@ -33,8 +36,11 @@ def _measure(x, p):
 
 @njit(cache=True, inline="always")
 def _speed_pi(c, p, w_m: float):
-    """Speed PI in torque units with a clamped integrator (anti-windup): the updated
-    integrator and the torque reference, N·m. Pure: the caller decides whether to store."""
+    """Speed PI in torque units with a clamped integrator (anti-windup).
+
+    Returns the updated integrator and the torque reference, N·m. Pure: the caller decides
+    whether to store.
+    """
     tmax = p[L.P_TMAX]
     e_w = c[L.C_WREF] - w_m
     iw = min(max(c[L.C_INT_W] + p[L.P_KIW] * p[L.P_TS] * e_w, -tmax), tmax)
@@ -43,9 +49,10 @@ def _speed_pi(c, p, w_m: float):
 
 @njit(cache=True)
 def sample_into(x, c, p) -> None:
-    """Write what the controller measures at state x into ``c`` (C_ID_M .. C_TE_EST, C_TH_E,
-    C_W_M) and the current references the speed PI will produce from it, without updating any
-    integrator. Called at the end of every period, so ``c`` always holds the sample the next
+    """Write what the controller measures at state x into ``c``, without updating integrators.
+
+    That is C_ID_M .. C_TE_EST, C_TH_E, C_W_M and the current references the speed PI will
+    produce from them. Called at the end of every period, so ``c`` always holds the sample the next
     control update will use: the observation an agent acts on has the same one-period delay to
     the inverter as the current PI.
     """
@@ -72,7 +79,8 @@ def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
         x: continuous state (36,).
         c: controller state (N_CTRL,), updated in place.
         p: parameter vector.
-        comp_d, comp_q: harmonic compensation voltage added to the d and q loop outputs, V.
+        comp_d: harmonic compensation voltage added to the d loop output, V.
+        comp_q: the same on q, V.
     """
     th_e, w_m, s, co, ia, ib, ic, id_m, iq_m = _measure(x, p)
     w_e = p[L.P_POLE_PAIRS] * w_m

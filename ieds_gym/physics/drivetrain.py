@@ -1,5 +1,6 @@
-"""The 17-DOF drivetrain: 8 torsional DOF (eq. 11) and 9 planar DOF (eq. 20) coupled by two
-helical meshes (eq. 12-19) and supported by bearings (eq. 21).
+"""The 17-DOF drivetrain: 8 torsional DOF (eq. 11) and 9 planar DOF (eq. 20).
+
+They are coupled by two helical meshes (eq. 12-19) and supported by bearings (eq. 21).
 
 Sign convention (docs/MODEL.md §4): every angle is positive in its part's own driven direction;
 the mesh force resists the driving gear and drives the driven gear; external torques are

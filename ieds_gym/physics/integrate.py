@@ -1,5 +1,6 @@
-"""Fixed-step integration of the coupled model: classical RK4 on all 36 states, sub-stepping
-each control period with the inverter voltage and external torques held.
+"""Fixed-step integration of the coupled model: classical RK4 on all 36 states.
+
+Each control period is sub-stepped with the inverter voltage and external torques held.
 
 ``rhs`` has the signature of an ODE right-hand side with held inputs, so
 ``scipy.integrate.solve_ivp`` can integrate the very same equations as an oracle.
@@ -31,7 +32,8 @@ def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
 
     Args:
         x: state (36,) (layout.X_*), SI.
-        u_a, u_b: alpha-beta voltage applied by the inverter, V.
+        u_a: alpha voltage applied by the inverter, V.
+        u_b: beta voltage, V.
         ext: external torques on the 8 torsional DOF (8,), N·m.
         p: parameter vector (layout.P_*).
         dx: output derivative (36,).
@@ -98,8 +100,11 @@ MESH_DIVERGENCE_FACTOR = 20.0
 
 @njit(cache=True)
 def check_state(x, p, aux) -> int:
-    """Status code (layout.ST_*): finite state, current below the abort limit, and mesh
-    deflections (``aux``, from the last right-hand-side evaluation) within 20 half-backlashes."""
+    """Status code (layout.ST_*) of the state.
+
+    OK needs a finite state, the current below the abort limit, and mesh deflections (``aux``,
+    from the last right-hand-side evaluation) within 20 half-backlashes.
+    """
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
             return L.ST_NONFINITE

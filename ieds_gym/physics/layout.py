@@ -1,5 +1,6 @@
-"""Layouts of the flat float64 arrays shared by the kernels: state, controller, parameters,
-records and auxiliaries.
+"""Layouts of the flat float64 arrays shared by the kernels.
+
+The arrays: state, controller, parameters, records and auxiliaries.
 
 Each layout is one declared list of slots (name, size, unit, description); offsets are
 allocated in declaration order, so adding a slot is one line here and nothing else moves by
@@ -60,6 +61,7 @@ class Layout:
         return off
 
     def slot(self, name: str) -> Slot:
+        """The slot called ``name`` (KeyError naming the allowed ones otherwise)."""
         for s in self.slots:
             if s.name == name:
                 return s
@@ -68,7 +70,7 @@ class Layout:
 
     @property
     def dtype(self) -> np.dtype:
-        """numpy structured dtype over the same memory (itemsize = 8 x size)."""
+        """Numpy structured dtype over the same memory (itemsize = 8 x size)."""
         fields = []
         for s in self.slots:
             if s.sub is not None:
@@ -80,8 +82,10 @@ class Layout:
         return np.dtype(fields)
 
     def view(self, a: np.ndarray) -> np.ndarray:
-        """Named view of ``a`` (..., size) float64, C-contiguous in its last axis: a structured
-        array of shape ``a.shape[:-1]`` sharing a's memory (writes go through)."""
+        """Named view of ``a`` (..., size) float64, C-contiguous in its last axis.
+
+        A structured array of shape ``a.shape[:-1]`` sharing a's memory (writes go through).
+        """
         if a.dtype != np.float64 or a.shape[-1] != self.size or a.strides[-1] != 8:
             raise ValueError(f"layout {self.name}: need a float64 array with a contiguous last "
                              f"axis of {self.size}, got dtype {a.dtype}, shape {a.shape}")

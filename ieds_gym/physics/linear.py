@@ -35,7 +35,7 @@ def linearized_mechanics(p: np.ndarray, stiffness_factor: float = 1.0):
     K = np.zeros((N_DOF, N_DOF))
     C = np.zeros((N_DOF, N_DOF))
 
-    def spring(i: int, j: int, k: float, c: float) -> None:
+    def spring(i: int, j: int, k: float | np.ndarray, c: float | np.ndarray) -> None:
         for mat, v in ((K, k), (C, c)):
             mat[i, i] += v
             mat[j, j] += v

@@ -29,7 +29,7 @@ def inv_park(d: float, q: float, s: float, c: float) -> tuple[float, float]:
 
 @njit(cache=True, inline="always")
 def clarke(a: float, b: float, c: float) -> tuple[float, float]:
-    """abc -> alpha-beta, amplitude-invariant; the zero sequence is dropped (floating neutral)."""
+    """Abc -> alpha-beta, amplitude-invariant; the zero sequence is dropped (floating neutral)."""
     return (2.0 * a - b - c) / 3.0, (b - c) / SQRT3
 
 

@@ -194,6 +194,7 @@ class GearStageParams:
 
     @property
     def beta(self) -> float:
+        """Helix angle, rad."""
         return math.radians(self.beta_deg)
 
     @property
@@ -208,6 +209,7 @@ class GearStageParams:
 
     @property
     def r_g(self) -> float:
+        """Reference radius of the gear, m."""
         return self.m_n * self.z_g / (2.0 * math.cos(self.beta))
 
     @property
@@ -217,6 +219,7 @@ class GearStageParams:
 
     @property
     def r_bg(self) -> float:
+        """Base radius of the gear, m."""
         return self.r_g * math.cos(self.alpha_t)
 
     @property
@@ -281,9 +284,12 @@ class IEDSParams:
 
     @property
     def current_pi_gains(self) -> tuple[float, float, float, float]:
-        """The drive's d-q current-PI gains ``(K_p,d, K_p,q, K_i,d, K_i,q)`` [V/A, V/A, V/(A·s),
-        V/(A·s)]: ``K_p = w_c L``, ``K_i = w_c R_s``, ``w_c = 2 pi current_bandwidth_hz``
-        (docs/MODEL.md §2). The one formula, for the kernels, the baselines and their models."""
+        """The drive's d-q current-PI gains ``(K_p,d, K_p,q, K_i,d, K_i,q)``.
+
+        Units V/A, V/A, V/(A·s), V/(A·s): ``K_p = w_c L``, ``K_i = w_c R_s``,
+        ``w_c = 2 pi current_bandwidth_hz`` (docs/MODEL.md §2). The one formula, for the
+        kernels, the baselines and their models.
+        """
         m = self.motor
         wc = 2.0 * math.pi * self.control.current_bandwidth_hz
         return wc * m.L_d, wc * m.L_q, wc * m.R_s, wc * m.R_s
@@ -298,6 +304,7 @@ class IEDSParams:
         return with_overrides(self, overrides)
 
     def as_dict(self) -> dict[str, dict[str, float]]:
+        """Every group's fields as nested dicts (for JSON summaries)."""
         return dataclasses.asdict(self)
 
     def lower(self, dt: float) -> np.ndarray:

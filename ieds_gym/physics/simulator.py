@@ -48,8 +48,10 @@ def check_dt(params: IEDSParams, dt: float) -> int:
 
 
 def steady_voltage(params: IEDSParams, speed_rpm: float, torque_nm: float) -> float:
-    """Magnitude (V) of the d-q voltage command the FOC needs in steady state with i_d = 0,
-    including the mean inverter error it must compensate."""
+    """Magnitude (V) of the d-q voltage command the FOC needs in steady state with i_d = 0.
+
+    It includes the mean inverter error the FOC must compensate.
+    """
     m = params.motor
     w_e = m.pole_pairs * speed_rpm * RPM
     i_q = torque_nm / m.K_t
@@ -104,6 +106,7 @@ class RunResult:
 
     @property
     def ok(self) -> bool:
+        """The run ended with status ST_OK."""
         return self.status == L.ST_OK
 
 
@@ -140,6 +143,7 @@ class Simulator:
 
     @property
     def time(self) -> float:
+        """Scenario time of the next control period, s."""
         return self.c[L.C_K] * self.T_s
 
     def run(self, n_periods: int, comp: np.ndarray | None = None,

@@ -130,7 +130,8 @@ def build_observation(c, prev_d: float, prev_q: float, out) -> bool:
     Args:
         c: controller state (layout.N_CTRL,), as left by ``step_period``: the signals sampled
             at the end of the last control period (the sample the next control update uses).
-        prev_d, prev_q: the (clipped) action applied over the last agent step, in [-1, 1].
+        prev_d: the (clipped) d action applied over the last agent step, in [-1, 1].
+        prev_q: the same on q.
         out: observation (N_OBS,) float32, overwritten only when every element is finite.
 
     Returns:
@@ -220,8 +221,7 @@ def clip_action(a: float) -> float:
 
 
 def action_to_voltage(action: npt.ArrayLike, max_voltage: float) -> np.ndarray:
-    """Compensation voltage (2,) in V (d, q) for a "dq"-mode action: clip to [-1, 1], times
-    max_voltage.
+    """Compensation voltage (2,) in V (d, q) for a "dq"-mode action: clipped, times max_voltage.
 
     The voltage is added to the d and q current-loop outputs (Cui 2025, Fig. 19) and held for
     ``action_period`` control periods.

@@ -1,5 +1,7 @@
-"""Operating scenarios: the paper's Conditions 1 and 2, the sensor-offset variant, any
-operating point, and randomised drives for training and held-out evaluation.
+"""Operating scenarios of the drive.
+
+The paper's Conditions 1 and 2, the sensor-offset variant, any operating point, and randomised
+drives for training and held-out evaluation.
 
 A :class:`Scenario` is pure data (frozen); ``params()`` builds the drive and
 ``external_torque(t)`` the load profile, so the simulator, the environment and the benchmark
@@ -28,8 +30,10 @@ LOAD_NODES: dict[str, tuple[int, ...]] = {
 
 @dataclass(frozen=True)
 class LoadStep:
-    """A load change: ``delta_torque_nm`` (motor-side equivalent, N·m) from ``t_start`` for
-    ``duration`` s at ``node`` (one of LOAD_NODES)."""
+    """A load change of ``delta_torque_nm`` at ``node`` for ``duration`` s from ``t_start``.
+
+    The torque is the motor-side equivalent, N·m; ``node`` is one of LOAD_NODES.
+    """
 
     t_start: float
     duration: float
@@ -83,14 +87,19 @@ class Scenario:
                                  f"{self.duration}) s")
 
     def params(self) -> IEDSParams:
+        """The scenario's drive: its preset with its overrides."""
         return get_preset(self.preset).with_overrides(dict(self.overrides))
 
     def replace(self, **kw: Any) -> Scenario:
+        """A copy with the given fields replaced."""
         return dataclasses.replace(self, **kw)
 
     def external_torque(self, p: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Load changes (n, 8) in N·m at the period start times ``t`` (the steady body load is
-        added by the simulator). Motor-side torques are scaled to the node by the gear ratio."""
+        """Load changes (n, 8) in N·m at the period start times ``t``.
+
+        The steady body load is added by the simulator. Motor-side torques are scaled to the
+        node by the gear ratio.
+        """
         out = np.zeros((len(t), L.N_EXT))
         r1 = p[L.P_MESH1 + L.M_RBG] / p[L.P_MESH1 + L.M_RBP]
         r2 = p[L.P_MESH2 + L.M_RBG] / p[L.P_MESH2 + L.M_RBP]
@@ -111,8 +120,10 @@ def condition1(**kw: Any) -> Scenario:
 
 
 def condition2(**kw: Any) -> Scenario:
-    """Paper Condition 2: Condition 1 plus a load shock 10 -> 30 N·m (motor side) at 0.5 s
-    for 0.1 s (Sec. 3.2.2), applied at the differential."""
+    """Paper Condition 2: Condition 1 plus a load shock 10 -> 30 N·m (motor side).
+
+    The shock starts at 0.5 s and lasts 0.1 s (Sec. 3.2.2), applied at the differential.
+    """
     return Scenario("condition2", 1000.0, 10.0, duration=1.0,
                     load_steps=(LoadStep(0.5, 0.1, 20.0, "differential"),),
                     description="Condition 1 with a 10 -> 30 N·m (motor-side) load shock at "
@@ -120,8 +131,10 @@ def condition2(**kw: Any) -> Scenario:
 
 
 def sensor_offset(offset_a: float = 5.0, offset_b: float = 0.0, **kw: Any) -> Scenario:
-    """The paper preset plus a current-sensor offset (docs/MODEL.md §3): ripple that a
-    controller reading only the measured currents cannot remove."""
+    """The paper preset plus a current-sensor offset (docs/MODEL.md §3).
+
+    Its ripple cannot be removed by a controller that reads only the measured currents.
+    """
     return Scenario("sensor_offset", 1000.0, 10.0,
                     overrides=(("sensor.offset_a", offset_a), ("sensor.offset_b", offset_b)),
                     description=f"Condition 1 plus a {offset_a:g} A / {offset_b:g} A current-"
@@ -139,6 +152,7 @@ SCENARIOS = {"condition1": condition1, "condition2": condition2, "sensor_offset"
 
 
 def get_scenario(name: str, **kw: Any) -> Scenario:
+    """A named scenario of SCENARIOS built with ``kw``; unknown names raise, listing them."""
     try:
         return SCENARIOS[name](**kw)
     except KeyError:
@@ -170,6 +184,7 @@ class Randomization:
     })
 
     def sample(self, rng: np.random.Generator) -> dict[str, float]:
+        """One draw of every override, uniform over its range, from ``rng``."""
         return {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in self.ranges.items()}
 
 
