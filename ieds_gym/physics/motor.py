@@ -55,9 +55,42 @@ def current_derivs(i_d: float, i_q: float, u_d: float, u_q: float, w_e: float, p
     return did, diq
 
 
+# tanh(x) rounds to exactly +-1.0 in float64 for |x| >= 19.0616 (1 - tanh x < 2^-54); past
+# this bound the smoothed sign skips the libm call (same result bit for bit, a test checks it).
+TANH_SATURATION = 19.1
+
+
+@njit(cache=True, inline="always")
+def smooth_sign(x: float) -> float:
+    """tanh(x), with the saturated range returned directly (the inverter error evaluates it
+    three times per right-hand side, mostly at currents far above i_threshold).
+    """
+    if x > TANH_SATURATION:
+        return 1.0
+    if x < -TANH_SATURATION:
+        return -1.0
+    return math.tanh(x)
+
+
+@njit(cache=True, inline="always")
+def electrical_derivs(i_d: float, i_q: float, u_a: float, u_b: float, s: float, c: float,
+                      w_e: float, p) -> tuple[float, float]:
+    """di_d/dt, di_q/dt in A/s with the inverter voltage: the held alpha-beta command
+    ``(u_a, u_b)`` plus the inverter error of the *instantaneous* phase currents (eq. 3-5, 8-9).
+
+    ``s``, ``c``: sin and cos of the electrical angle; ``w_e``: electrical speed, rad/s.
+    """
+    i_al, i_be = inv_park(i_d, i_q, s, c)
+    ia, ib, ic = inv_clarke(i_al, i_be)
+    ea, eb = inverter_error_ab(ia, ib, ic, p)
+    u_d, u_q = park(u_a + ea, u_b + eb, s, c)
+    return current_derivs(i_d, i_q, u_d, u_q, w_e, p)
+
+
 @njit(cache=True, inline="always")
 def inverter_error_ab(i_a: float, i_b: float, i_c: float, p) -> tuple[float, float]:
-    """alpha-beta inverter error voltage, V, averaged over one PWM period.
+    """alpha-beta inverter error voltage, V, averaged over one PWM period, for the phase
+    currents at that instant (evaluated continuously inside the integrator, not held).
 
     Each phase loses ``du * sign(i_x)`` to dead time and device drop (eq. 8-9, modelled as a
     voltage per docs/MODEL.md §1, sign smoothed by tanh over the PWM ripple scale), and gains
@@ -67,9 +100,9 @@ def inverter_error_ab(i_a: float, i_b: float, i_c: float, p) -> tuple[float, flo
     """
     du = p[L.P_DU]
     ith = p[L.P_ITH]
-    ea = -du * math.tanh(i_a / ith) + p[L.P_DCA]
-    eb = -du * math.tanh(i_b / ith) + p[L.P_DCB]
-    ec = -du * math.tanh(i_c / ith) + p[L.P_DCC]
+    ea = -du * smooth_sign(i_a / ith) + p[L.P_DCA]
+    eb = -du * smooth_sign(i_b / ith) + p[L.P_DCB]
+    ec = -du * smooth_sign(i_c / ith) + p[L.P_DCC]
     return clarke(ea, eb, ec)
 
 
