@@ -59,8 +59,9 @@ def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
 
     Args:
         x: state (36,) (layout.X_*), SI.
-        u_a, u_b: alpha-beta voltage commanded to the inverter, V; the inverter error of the
+        u_a: alpha voltage commanded to the inverter, V; the inverter error of the
             instantaneous phase currents adds to it (motor.electrical_derivs).
+        u_b: beta voltage commanded, V (likewise).
         ext: external torques on the 8 torsional DOF (8,), N·m.
         p: parameter vector (layout.P_*).
         dx: output derivative (36,).
@@ -227,7 +228,8 @@ MESH_DIVERGENCE_FACTOR = 20.0
 def check_state(x, p, aux) -> int:
     """Status code (layout.ST_*) of the final state x of a step: finite, current below the
     abort limit, and mesh deflections within 20 half-backlashes. ``aux`` must hold the
-    auxiliaries evaluated *at x* (both period kernels leave them in ``work[_W_AUX]``)."""
+    auxiliaries evaluated *at x* (both period kernels leave them in ``work[_W_AUX]``).
+    """
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
             return L.ST_NONFINITE

@@ -29,7 +29,7 @@ def inv_park(d: float, q: float, s: float, c: float) -> tuple[float, float]:
 
 @njit(cache=True, inline="always")
 def clarke(a: float, b: float, c: float) -> tuple[float, float]:
-    """abc -> alpha-beta, amplitude-invariant; the zero sequence is dropped (floating neutral)."""
+    """Abc -> alpha-beta, amplitude-invariant; the zero sequence is dropped (floating neutral)."""
     return (2.0 * a - b - c) / 3.0, (b - c) / SQRT3
 
 
@@ -63,7 +63,8 @@ TANH_SATURATION = 19.1
 @njit(cache=True, inline="always")
 def smooth_sign(x: float) -> float:
     """tanh(x), with the saturated range returned directly (the inverter error evaluates it
-    three times per right-hand side, mostly at currents far above i_threshold)."""
+    three times per right-hand side, mostly at currents far above i_threshold).
+    """
     if x > TANH_SATURATION:
         return 1.0
     if x < -TANH_SATURATION:
