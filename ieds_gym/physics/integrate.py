@@ -49,7 +49,8 @@ N_MECH = 17
 def _drivetrain(x, te: float, ext, p, dx, aux) -> None:
     """``drivetrain.mechanical_derivs`` as one compiled function, for the once-per-period
     evaluations (an inlined copy at each call site multiplies numba's compile time; the hot
-    loops keep theirs inlined: a call with array arguments costs far more than the inlining)."""
+    loops keep theirs inlined: a call with array arguments costs far more than the inlining).
+    """
     mechanical_derivs(x, te, ext, p, dx, aux)
 
 
