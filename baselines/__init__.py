@@ -9,8 +9,9 @@
 * :mod:`baselines.hcc_policy_kernel` -- the one numba kernel every policy runs;
 * :mod:`baselines.hcc_kernels`, :mod:`baselines.fuzzy` -- resonant terms, observer, PI, blend,
   the Table 9 fuzzy controller;
-* :mod:`baselines.run` -- closed loop through the env / the simulator / one numba loop, and
-  ``run_with_controller`` for ``ieds-gym simulate --controller``;
+* :mod:`baselines.run` -- ``run_with_controller`` for ``ieds-gym simulate --controller`` (a
+  policy designed for the scenario's drive, run by the one rollout,
+  :func:`ieds_gym.analysis.simulate.run_with_policy`);
 * :mod:`baselines.evaluate`, :mod:`baselines.tune` -- figures against the uncompensated drive,
   the calibration and the tuning searches.
 

@@ -2,12 +2,12 @@
 the shock response of Condition 2 and the paper's RMSE quantities (Tables 10-12).
 
 All figures come from physical signals (true torque, true currents, forces) of two
-:class:`ieds_gym.analysis.simulate.SimulationResult` objects of the same scenario, sampled on the same
-time grid. Windows:
+:class:`ieds_gym.analysis.simulate.SimulationResult` objects of the same scenario, sampled on the
+same time grid. Windows:
 
 * steady scenarios (Condition 1, sensor offset, operating points): from
-  :func:`baselines.run.metrics_start` (pre-roll + controller convergence) to the end, whole
-  electrical periods, plain p-p and AC RMS (what the paper's 2.37 -> 1.30 N·m means);
+  :func:`ieds_gym.analysis.simulate.metrics_start` (pre-roll + controller convergence) to the
+  end, whole electrical periods, plain p-p and AC RMS (what the paper's 2.37 -> 1.30 N·m means);
 * Condition 2: the *shock window* :data:`SHOCK_WINDOW` (0.5-0.8 s: the 0.1 s shock and 0.2 s
   after its release). There the torque and forces change by tens of N·m and N on purpose (the
   speed loop and the 8.5 and 29 Hz drivetrain modes), so the ripple is the harmonic part of the
@@ -16,8 +16,8 @@ time grid. Windows:
   its mean over the last half of the shock (the speed loop's doing, mostly), and the peaks of
   the harmonic parts of ``i_d`` and ``i_q`` (what a harmonic current controller acts on);
 * RMSE (the paper's "RMSE after adopting HCC", read as the RMS difference between the signals
-  with and without HCC, ``paper_figures.json``): from :func:`baselines.run.metrics_start` to the
-  end, for every scenario.
+  with and without HCC, the paper's Tables 10-12): from
+  :func:`ieds_gym.analysis.simulate.metrics_start` to the end, for every scenario.
 """
 
 from __future__ import annotations
@@ -28,9 +28,7 @@ from typing import Any
 import numpy as np
 
 from ieds_gym.analysis import metrics
-from ieds_gym.analysis.simulate import SimulationResult
-
-from .run import metrics_start
+from ieds_gym.analysis.simulate import SimulationResult, metrics_start
 
 __all__ = ["PAPER_RMSE", "RMSE_KEYS", "SHOCK_WINDOW", "harmonic", "pair_figures", "ripple",
            "rmse_figures", "run_figures"]

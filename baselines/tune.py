@@ -33,9 +33,14 @@ from typing import Any
 
 import numpy as np
 
+from ieds_gym.analysis.simulate import (
+    SimulationResult,
+    format_table,
+    metrics_start,
+    run_with_policies,
+)
 from ieds_gym.physics import layout as L
 from ieds_gym.tasks.scenarios import LoadStep, Scenario, condition1, operating_point
-from ieds_gym.analysis.simulate import format_table, run_scenario, summarize
 
 from .evaluate import harmonic
 from .gains import (
@@ -46,9 +51,11 @@ from .gains import (
     apply_overrides,
     qpmr_ffhc_config,
 )
-from .run import metrics_start, run_config_fast
+from .policies import HCCPolicy
+from .run import nominal_params
 
-__all__ = ["GRIDS", "TUNING_SETS", "coordinate_search", "evaluate", "fuzzy_sweep", "paper_sweep"]
+__all__ = ["GRIDS", "TUNING_SETS", "coordinate_search", "fuzzy_sweep", "paper_sweep",
+           "run_configs", "tuning_objectives"]
 
 #: Tuning scenarios per controller (held out from the evaluation scenarios).
 _STEADY = (operating_point(800.0, 8.0, duration=1.0),
@@ -86,16 +93,14 @@ GRIDS: dict[str, dict[str, tuple[Any, ...]]] = {
     },
 }
 
-_BASE_CACHE: dict[tuple[str, float], dict[str, Any]] = {}
-
-
-def _baseline(sc: Scenario, dt: float) -> dict[str, Any]:
-    key = (repr(sc), dt)
-    if key not in _BASE_CACHE:
-        r = run_scenario(sc, dt=dt)
-        _BASE_CACHE[key] = {**summarize(sc, r.signals, t_start=metrics_start(sc)),
-                            "signals": r.signals}
-    return _BASE_CACHE[key]
+def run_configs(sc: Scenario, configs: list[HCCConfig], dt: float
+                ) -> tuple[list[SimulationResult], SimulationResult]:
+    """Every configuration on ``sc`` as the lanes of one rollout (gains designed for the
+    scenario's nominal drive); returns (results in the order of ``configs``, without)."""
+    design = nominal_params(sc.params())
+    pols = {str(i): HCCPolicy(cfg, design) for i, cfg in enumerate(configs)}
+    res, without = run_with_policies(sc, pols, dt=dt)
+    return [res[str(i)] for i in range(len(configs))], without
 
 
 def _step_ripple(sig: dict[str, np.ndarray], sc: Scenario) -> float:
@@ -107,33 +112,35 @@ def _step_ripple(sig: dict[str, np.ndarray], sc: Scenario) -> float:
     return float(np.sqrt(np.mean(te[m] ** 2)))
 
 
-def evaluate(cfg: HCCConfig, scenarios: tuple[Scenario, ...], dt: float = 20e-6
-             ) -> tuple[float, list[dict[str, float]]]:
-    """Objective (mean relative Te p-p; inf when refused) and per-scenario figures."""
-    rows = []
-    obj = 0.0
+def tuning_objectives(cfgs: list[HCCConfig], scenarios: tuple[Scenario, ...],
+                      dt: float = 20e-6) -> list[tuple[float, list[dict[str, float]]]]:
+    """Per configuration: the objective (mean relative Te ripple; inf when refused) and the
+    per-scenario figures. Each scenario is one rollout with a lane per configuration."""
+    rows: list[list[dict[str, float]]] = [[] for _ in cfgs]
+    refused = [False] * len(cfgs)
     for sc in scenarios:
-        b = _baseline(sc, dt)
-        r = run_config_fast(sc, cfg, dt=dt)
-        if r.status != L.ST_OK:
-            return float("inf"), rows
-        s = r.summary
-        t = r.signals["t"]
-        m = t >= metrics_start(sc)
-        vmax = cfg.max_voltage
-        clip = float(np.mean((np.abs(r.signals["comp_d"][m]) >= vmax * (1 - 1e-6))
-                             | (np.abs(r.signals["comp_q"][m]) >= vmax * (1 - 1e-6))))
-        if sc.load_steps:
-            rel = _step_ripple(r.signals, sc) / _step_ripple(b["signals"], sc)
-            mean_err = 0.0
-        else:
-            rel = s["Te_pp"] / b["Te_pp"]
-            mean_err = abs(s["Te_mean"] - b["Te_mean"]) / abs(b["Te_mean"])
-        rows.append({"scenario": sc.name, "rel_pp": rel, "clip": clip, "mean_err": mean_err})
-        if clip > 0.01 or mean_err > 0.01:
-            return float("inf"), rows
-        obj += rel
-    return obj / len(scenarios), rows
+        results, b = run_configs(sc, cfgs, dt)
+        for i, (cfg, r) in enumerate(zip(cfgs, results, strict=True)):
+            if r.status != L.ST_OK:
+                refused[i] = True
+                continue
+            s = r.summary
+            t = r.signals["t"]
+            m = t >= metrics_start(sc)
+            vmax = cfg.max_voltage
+            clip = float(np.mean((np.abs(r.signals["comp_d"][m]) >= vmax * (1 - 1e-6))
+                                 | (np.abs(r.signals["comp_q"][m]) >= vmax * (1 - 1e-6))))
+            if sc.load_steps:
+                rel = _step_ripple(r.signals, sc) / _step_ripple(b.signals, sc)
+                mean_err = 0.0
+            else:
+                rel = s["Te_pp"] / b.summary["Te_pp"]
+                mean_err = abs(s["Te_mean"] - b.summary["Te_mean"]) / abs(b.summary["Te_mean"])
+            rows[i].append({"scenario": sc.name, "rel_pp": rel, "clip": clip,
+                            "mean_err": mean_err})
+            refused[i] |= clip > 0.01 or mean_err > 0.01
+    return [(float("inf") if bad else float(np.mean([r["rel_pp"] for r in rs])), rs)
+            for bad, rs in zip(refused, rows, strict=True)]
 
 
 def coordinate_search(base: HCCConfig, grid: dict[str, tuple[Any, ...]],
@@ -141,14 +148,13 @@ def coordinate_search(base: HCCConfig, grid: dict[str, tuple[Any, ...]],
                       verbose: bool = True) -> tuple[dict[str, Any], float, list[tuple]]:
     """Coordinate search over ``grid`` from ``base``; returns (best overrides, objective, log)."""
     current = {k: _get(base, k) for k in grid}
-    best_obj, _ = evaluate(apply_overrides(base, current), scenarios, dt)
+    best_obj = tuning_objectives([apply_overrides(base, current)], scenarios, dt)[0][0]
     log = [("start", str(current), f"{best_obj:.4f}")]
     for p, name in itertools.product(range(passes), grid):
-        for v in grid[name]:
-            if v == current[name]:
-                continue
-            trial = {**current, name: v}
-            obj, _ = evaluate(apply_overrides(base, trial), scenarios, dt)
+        values = [v for v in grid[name] if v != current[name]]
+        trials = [{**current, name: v} for v in values]
+        objs = tuning_objectives([apply_overrides(base, t) for t in trials], scenarios, dt)
+        for v, trial, (obj, _) in zip(values, trials, objs, strict=True):
             if obj < best_obj - 1e-6:
                 best_obj, current = obj, trial
                 log.append((f"pass {p + 1}", f"{name} = {v}", f"{obj:.4f}"))
@@ -167,21 +173,20 @@ def paper_sweep(scales: tuple[float, ...] = (0.0, 0.1, 0.15, 0.2, 0.25, 0.3, 0.5
     """Condition 1 Te p-p reduction against the FFHC PI gain scale (QPMR on, fuzzy-PI blend),
     plus the PI-alone variant (no blend, MODEL_NOTES' prototype) for comparison."""
     sc = condition1()
-    b = _baseline(sc, dt)
+    modes = ("fuzzy_pi", "pi")
+    cfgs = [qpmr_ffhc_config(gain_scale=g).replace(ffhc=FFHCGains(gain_scale=g, mode=mode))
+            for g in scales for mode in modes]
+    results, without = run_configs(sc, cfgs, dt)
+    b = without.summary
     rows = []
-    for g in scales:
+    for j, g in enumerate(scales):
         out = []
-        for mode in ("fuzzy_pi", "pi"):
-            cfg = qpmr_ffhc_config(gain_scale=g)
-            cfg = cfg.replace(ffhc=FFHCGains(gain_scale=g, mode=mode))
-            r = run_config_fast(sc, cfg, dt=dt)
-            s = r.summary
+        for k in range(len(modes)):
+            s = results[j * len(modes) + k].summary
             out.append(f"{s['Te_pp']:.3f} ({100 * (1 - s['Te_pp'] / b['Te_pp']):.1f} %)")
-            if mode == "fuzzy_pi":
-                lines = s["lines"]
-                f_s = lines["f_s"]["amplitude"]
-                l6 = lines["6f_s"]["amplitude"]
-        rows.append((f"{g:g}", *out, f"{f_s:.3f}", f"{l6:.3f}"))
+        lines = results[j * len(modes)].summary["lines"]  # the fuzzy-PI blend (paper)
+        rows.append((f"{g:g}", *out, f"{lines['f_s']['amplitude']:.3f}",
+                     f"{lines['6f_s']['amplitude']:.3f}"))
     rows.insert(0, ("none", f"{b['Te_pp']:.3f}", "-", f"{b['lines']['f_s']['amplitude']:.3f}",
                     f"{b['lines']['6f_s']['amplitude']:.3f}"))
     return rows
@@ -194,7 +199,6 @@ def fuzzy_sweep(dt: float = 10e-6) -> list[tuple[str, ...]]:
     clipped, and the RMS of comp_d above 2 kHz (the limit cycle of a too-high derivative gain
     sits at f_c / 4 = 2.5 kHz)."""
     sc = condition1()
-    b = _baseline(sc, dt)
     g = qpmr_ffhc_config().ffhc.gain_scale
     variants = (
         ("designed: E_c = u_max/(0.5 L_d), eta on K_e E", FFHCGains(gain_scale=g)),
@@ -204,9 +208,11 @@ def fuzzy_sweep(dt: float = 10e-6) -> list[tuple[str, ...]]:
         ("Table 9 as printed (PS row)", FFHCGains(gain_scale=g, rules="printed")),
         ("PI alone (no fuzzy, eta = 1)", FFHCGains(gain_scale=g, mode="pi")),
     )
+    results, without = run_configs(sc, [qpmr_ffhc_config().replace(ffhc=ff)
+                                         for _, ff in variants], dt)
+    b = without.summary
     rows = []
-    for label, ff in variants:
-        r = run_config_fast(sc, qpmr_ffhc_config().replace(ffhc=ff), dt=dt)
+    for (label, _), r in zip(variants, results, strict=True):
         s = r.summary
         t = r.signals["t"]
         m = t >= metrics_start(sc)
@@ -251,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
         best, obj, log = coordinate_search(base, GRIDS[args.controller], scen, dt=args.dt)
         print(format_table(log, ("step", "change", "objective (mean relative ripple)")))
         print(f"best: {best}  objective {obj:.4f}  ({time.perf_counter() - t0:.0f} s)")
-        _, rows = evaluate(apply_overrides(base, best), scen, args.dt)
+        _, rows = tuning_objectives([apply_overrides(base, best)], scen, args.dt)[0]
         for r in rows:
             what = "harmonic Te RMS" if "step" in r["scenario"] else "Te p-p"
             print(f"  {r['scenario']}: {what} x {r['rel_pp']:.3f}, clipped {100 * r['clip']:.2f} % "

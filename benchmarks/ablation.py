@@ -1,6 +1,6 @@
 """Ablation table of the harmonic current controllers: every baseline on every paper scenario.
 
-    python benchmarks/ablation.py [--out out/ablation] [--dt 1e-5] [--path fast|env]
+    python benchmarks/ablation.py [--out out/ablation] [--dt 1e-5]
 
 Rows: none, QPMR, FFHC, QPMR+FFHC (the paper's coordinated strategy, calibrated), the tuned
 QPMR+FFHC and the speed-resonant reference. Scenarios: condition1, condition2, sensor_offset
@@ -9,9 +9,9 @@ QPMR+FFHC and the speed-resonant reference. Scenarios: condition1, condition2, s
 overshoot, and the paper's RMSE quantities of Tables 10-12 (RMS difference with vs without the
 controller) beside the paper's values. Windows and definitions: :mod:`baselines.evaluate`.
 
-Prints markdown and writes ``OUT/ablation.md`` and ``OUT/ablation.json``. The default ``fast``
-path runs each closed loop in one numba call (bit-identical to the env path, see
-``tests/test_baselines.py``); ``--path env`` runs the policies through ``gymnasium.make``.
+Prints markdown and writes ``OUT/ablation.md`` and ``OUT/ablation.json``. Each scenario is one
+rollout through the env with a lane per controller
+(:func:`ieds_gym.analysis.simulate.run_with_policies`).
 """
 
 from __future__ import annotations
@@ -23,11 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from baselines.evaluate import PAPER_RMSE, RMSE_KEYS, pair_figures
-from baselines.gains import get_config
-from baselines.policies import HCCPolicy
-from baselines.run import _nominal, metrics_start, run_config_fast, run_policy_env
+from baselines.run import scenario_policy
+from ieds_gym.analysis.simulate import run_with_policies
 from ieds_gym.tasks.scenarios import get_scenario
-from ieds_gym.analysis.simulate import run_scenario, summarize
 
 CONTROLLERS = ("none", "qpmr", "ffhc", "qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 LABELS = {"none": "none", "qpmr": "QPMR", "ffhc": "FFHC", "qpmr_ffhc": "QPMR+FFHC (paper)",
@@ -36,29 +34,22 @@ SCENARIOS = ("condition1", "condition2", "sensor_offset")
 DURATION = {"condition1": 1.5, "condition2": 1.0, "sensor_offset": 1.5}
 
 
-def run_all(dt: float, path: str, scenarios=SCENARIOS, controllers=CONTROLLERS
-            ) -> dict[str, Any]:
+def run_all(dt: float, scenarios=SCENARIOS, controllers=CONTROLLERS) -> dict[str, Any]:
     results: dict[str, Any] = {}
     for name in scenarios:
         sc = get_scenario(name, duration=DURATION[name])
-        without = run_scenario(sc, dt=dt)
-        without.summary.update(summarize(sc, without.signals, t_start=metrics_start(sc)))
+        t0 = time.perf_counter()
+        pols = {c: scenario_policy(sc, c) for c in controllers if c != "none"}
+        runs, without = run_with_policies(sc, pols, dt=dt)
+        wall = time.perf_counter() - t0
         results[name] = {}
         for ctrl in controllers:
-            t0 = time.perf_counter()
-            if ctrl == "none":
-                fig = pair_figures(without, without)
-            else:
-                cfg = get_config(ctrl)
-                if path == "env":
-                    r = run_policy_env(sc, HCCPolicy(cfg, _nominal(sc.params())), dt=dt)
-                else:
-                    r = run_config_fast(sc, cfg, dt=dt)
-                if r.status != 0:
-                    results[name][ctrl] = {"diverged": r.summary["status"]}
-                    continue
-                fig = pair_figures(r, without)
-            fig["wall_s"] = time.perf_counter() - t0
+            r = without if ctrl == "none" else runs[ctrl]
+            if r.status != 0:
+                results[name][ctrl] = {"diverged": r.summary["status"]}
+                continue
+            fig = pair_figures(r, without)
+            fig["wall_s"] = wall
             results[name][ctrl] = fig
             print(f"  {name:14s} {ctrl:16s} Te p-p {fig['with']['Te_pp']:.3f} N·m "
                   f"({-fig['reduction_pct']['Te_pp']:+.1f} %)", flush=True)
@@ -125,12 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/ablation")
     ap.add_argument("--dt", type=float, default=10e-6)
-    ap.add_argument("--path", choices=("fast", "env"), default="fast")
     ap.add_argument("--scenarios", nargs="*", default=list(SCENARIOS), choices=SCENARIOS)
     ap.add_argument("--controllers", nargs="*", default=list(CONTROLLERS), choices=CONTROLLERS)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    results = run_all(args.dt, args.path, tuple(args.scenarios), tuple(args.controllers))
+    results = run_all(args.dt, tuple(args.scenarios), tuple(args.controllers))
     md = markdown(results)
     print(md)
     out = Path(args.out)
@@ -138,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "ablation.md").write_text(md + "\n")
     (out / "ablation.json").write_text(json.dumps(results, indent=1))
     print(f"written {out / 'ablation.md'} and {out / 'ablation.json'} "
-          f"({time.perf_counter() - t0:.0f} s, dt = {args.dt:g} s, path = {args.path})")
+          f"({time.perf_counter() - t0:.0f} s, dt = {args.dt:g} s)")
     return 0
 
 

@@ -1,14 +1,14 @@
-"""Cost of the baseline controllers: closed loop (env + policy.predict) against the env under
-random actions, single env and batched.
+"""Cost of the baseline controllers in the one rollout: closed loop (env + policy.predict)
+against the same rollout under random actions, one lane and batched.
 
     python benchmarks/bench_baselines.py [--seconds 1.0] [--repeats 3]
 
-Rows: the single env through ``gymnasium.make`` with random actions, then with each baseline
-policy in the loop (``predict`` on the observation every step, the env's 10 kHz rate); the
-batched ``IEDSVectorEnv`` (N = 16 and 64) with random actions and with the policy predicting for
-the whole batch in one call; and ``predict`` alone. Each figure is the best of ``--repeats``
-timed runs after a warm-up (numba compile excluded). Target: the closed loop at least half as
-fast as the env under random actions. Speed is measured here, never asserted in tests.
+Rows: :func:`ieds_gym.envs.rollout.rollout` with one lane under random actions, then with each
+baseline policy (``predict`` on the observation every step, the env's 10 kHz rate); the same
+with N = 16 and 64 lanes (the policy predicting for the whole batch in one call); and
+``predict`` alone. Each figure is the best of ``--repeats`` timed rollouts after a warm-up
+(numba compile excluded), the random and the policy rollouts alternating so that load from
+other processes hits both alike. Speed is measured here, never asserted in tests.
 """
 
 from __future__ import annotations
@@ -19,99 +19,66 @@ import platform
 import time
 from collections.abc import Callable
 
-import gymnasium as gym
 import numpy as np
 
-import ieds_gym  # noqa: F401  (registers the ids)
 from baselines.policies import CONTROLLER_NAMES, make_policy
-from ieds_gym.envs import IEDSVectorEnv
-
-ENV_ID = "ieds_gym/TorqueRipple-v0"
+from ieds_gym.envs.rollout import rollout
 
 
-def _best(step: Callable[[int], None], n: int, repeats: int) -> float:
+class RandomPolicy:
+    """Uniform random actions in [-1, 1] from a fixed pool (no RNG cost in the loop)."""
+
+    def __init__(self, n_lanes: int):
+        self.pool = np.random.default_rng(0).uniform(-1, 1, (64, n_lanes, 2)).astype(np.float32)
+        self.k = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        self.k += 1
+        return self.pool[self.k & 63], state
+
+
+def _best(run: Callable[[], None], repeats: int) -> float:
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        for i in range(n):
-            step(i)
+        run()
         best = min(best, time.perf_counter() - t0)
     return best
 
 
-def _rate(step: Callable[[int], None], seconds: float, repeats: int, probe: int = 2000) -> float:
-    _best(step, probe, 1)  # warm-up
-    t = _best(step, probe, 1)
-    n = max(probe, int(seconds * probe / t))
-    return n / _best(step, n, repeats)
+def pair(n_lanes: int, name: str, seconds: float, repeats: int) -> tuple[float, float]:
+    """Env-steps/s of the rollout with random actions and with the policy."""
+    def make(policy, duration: float) -> Callable[[], None]:
+        return lambda: rollout(policy, {"episode_duration": duration}, list(range(n_lanes)))
 
-
-def single(policy_name: str | None, seconds: float, repeats: int) -> float:
-    env = gym.make(ENV_ID)
-    obs, _ = env.reset(seed=0)
-    pool = np.random.default_rng(0).uniform(-1, 1, (4096, 2)).astype(np.float32)
-    pol = make_policy(policy_name) if policy_name else None
-    box = {"obs": obs, "state": None, "ep": np.array([True])}
-
-    def step(i: int) -> None:
-        if pol is None:
-            a = pool[i & 4095]
-        else:
-            a, box["state"] = pol.predict(box["obs"], box["state"], episode_start=box["ep"])
-            box["ep"] = np.array([False])
-        box["obs"], _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            box["obs"], _ = env.reset()
-            box["ep"] = np.array([True])
-
-    return _rate(step, seconds, repeats)
-
-
-def batched_pair(n_envs: int, policy_name: str, seconds: float, repeats: int
-                 ) -> tuple[float, float]:
-    """Env-steps/s of the batched env with random actions and with the policy, measured in
-    alternating rounds (best of each), so that load from other processes hits both alike."""
-    loops = []
-    for name in (None, policy_name):
-        venv = IEDSVectorEnv(n_envs)
-        obs, _ = venv.reset(seed=0)
-        pool = np.random.default_rng(0).uniform(-1, 1, (64, n_envs, 2)).astype(np.float32)
-        pol = make_policy(name) if name else None
-        box = {"obs": obs, "state": None, "ep": np.ones(n_envs, bool), "venv": venv,
-               "pool": pool, "pol": pol}
-
-        def step(i: int, box=box) -> None:
-            if box["pol"] is None:
-                a = box["pool"][i & 63]
-            else:
-                a, box["state"] = box["pol"].predict(box["obs"], box["state"],
-                                                     episode_start=box["ep"])
-            box["obs"], _, term, trunc, _ = box["venv"].step(a)
-            box["ep"] = term | trunc  # NEXT_STEP autoreset: the reset obs comes next step
-
-        _best(step, 200, 1)  # warm-up
-        loops.append(step)
-    t = _best(loops[0], 200, 1)
-    n = max(200, int(seconds * 200 / t))
+    make(RandomPolicy(n_lanes), 0.01)()  # warm-up (compile)
+    t = _best(make(RandomPolicy(n_lanes), 0.05), 1)
+    steps = max(500, int(round(seconds / t * 500)))
+    duration = steps * 1e-4
+    runs = [make(RandomPolicy(n_lanes), duration), make(make_policy(name), duration)]
     best = [float("inf"), float("inf")]
     for _ in range(repeats):
-        for j, step in enumerate(loops):
-            best[j] = min(best[j], _best(step, n, 1))
-    return n_envs * n / best[0], n_envs * n / best[1]
+        for j, run in enumerate(runs):
+            best[j] = min(best[j], _best(run, 1))
+    return n_lanes * steps / best[0], n_lanes * steps / best[1]
 
 
 def predict_only(name: str, n_envs: int, repeats: int) -> float:
+    """Microseconds per ``predict`` call for ``n_envs`` observations."""
     pol = make_policy(name)
     obs = np.zeros((n_envs, 14), np.float32)
     obs[:, 1] = obs[:, 3] = 0.595
     obs[:, 10] = 0.2094
     _, st = pol.predict(obs)
     ep = np.zeros(n_envs, bool)
+    n = 2000
 
-    def step(i: int) -> None:
-        pol.predict(obs, st, episode_start=ep)
+    def run() -> None:
+        for _ in range(n):
+            pol.predict(obs, st, episode_start=ep)
 
-    return 1e6 / _rate(step, 0.3, repeats, probe=2000)
+    run()
+    return 1e6 * _best(run, repeats) / n
 
 
 def main() -> None:
@@ -123,17 +90,12 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; "
           f"best of {args.repeats}, ~{args.seconds:g} s each")
     rows = []
-    base = single(None, args.seconds, args.repeats)
-    rows.append(("single env, random actions", f"{base:,.0f}", "1.00"))
-    for name in args.controllers:
-        r = single(name, args.seconds, args.repeats)
-        rows.append((f"single env + {name}", f"{r:,.0f}", f"{r / base:.2f}"))
-    for n in (16, 64):
-        for name in ("qpmr_ffhc", "speed_resonant"):
-            b, r = batched_pair(n, name, args.seconds, args.repeats)
-            rows.append((f"IEDSVectorEnv N={n}, random actions", f"{b:,.0f}", "1.00"))
-            rows.append((f"IEDSVectorEnv N={n} + {name} (one predict per batch)", f"{r:,.0f}",
-                         f"{r / b:.2f}"))
+    for n, names in ((1, args.controllers), (16, ("qpmr_ffhc", "speed_resonant")),
+                     (64, ("qpmr_ffhc", "speed_resonant"))):
+        for name in names:
+            b, r = pair(n, name, args.seconds, args.repeats)
+            rows.append((f"rollout N={n}, random actions", f"{b:,.0f}", "1.00"))
+            rows.append((f"rollout N={n} + {name}", f"{r:,.0f}", f"{r / b:.2f}"))
     w = max(len(r[0]) for r in rows)
     print(f"{'loop':<{w}}  {'env-steps/s':>12}  {'vs random':>9}")
     for r in rows:

@@ -44,10 +44,10 @@ from ieds_gym.tasks.scenarios import operating_point  # noqa: E402
 
 ENV_ID = "ieds_gym/TorqueRipple-v0"
 VARIANTS = {"harmonic": None, "dq": "dq", "residual": "residual"}
-#: (label, scenario, speed rpm) of the transfer check: operating points not trained on.
-TRANSFER = (("sensor_offset", "sensor_offset", 1000.0),
-            ("1500 rpm 15 N·m", operating_point(1500.0, 15.0, duration=1.5), 1500.0),
-            ("700 rpm 5 N·m", operating_point(700.0, 5.0, duration=1.5), 700.0))
+#: (label, scenario) of the transfer check: operating points not trained on.
+TRANSFER = (("sensor_offset", "sensor_offset"),
+            ("1500 rpm 15 N·m", operating_point(1500.0, 15.0, duration=1.5)),
+            ("700 rpm 5 N·m", operating_point(700.0, 5.0, duration=1.5)))
 
 
 class StopAfter(BaseCallback):
@@ -69,9 +69,9 @@ class StopAfter(BaseCallback):
         return time.perf_counter() - self.t0 < self.seconds
 
 
-def _metrics(policy, kw: dict, scenario, rpm: float) -> dict | None:
-    r = E.rollout(policy, ENV_ID, {**kw, "scenario": scenario})
-    return None if r["terminated"] else E.physical_metrics(r["rec"], speed_rpm=rpm)
+def _metrics(policy, kw: dict, scenario) -> dict | None:
+    m = E.measure_policy(policy, kw, scenario)
+    return None if m["terminated"] else m
 
 
 def main() -> int:
@@ -88,9 +88,9 @@ def main() -> int:
     from baselines.policies import make_policy  # scripts may import baselines; agents/ not
 
     refs = {"no compensation": E.ZeroPolicy(2), "QPMR+FFHC": make_policy("qpmr_ffhc")}
-    scen = (("Condition 1", "condition1", 1000.0), *TRANSFER)
+    scen = (("Condition 1", "condition1"), *TRANSFER)
     table: dict[str, dict[str, dict | None]] = {
-        name: {s: _metrics(p, {}, sc, rpm) for s, sc, rpm in scen} for name, p in refs.items()}
+        name: {s: _metrics(p, {}, sc) for s, sc in scen} for name, p in refs.items()}
     rows = []
     for name in args.variants:
         cfg = load_config(config_path(ENV_ID, VARIANTS[name]))
@@ -104,7 +104,7 @@ def main() -> int:
         agent = load_policy(res.policy_dir)
         policy = ResidualPolicy(agent, make_policy(cfg.residual["base"]), agent.residual_gain) \
             if cfg.residual["enabled"] else agent
-        table[name] = {s: _metrics(policy, agent.interface_kwargs, sc, rpm) for s, sc, rpm in scen}
+        table[name] = {s: _metrics(policy, agent.interface_kwargs, sc) for s, sc in scen}
         ev = np.load(out / "eval" / "evaluations.npz")
         ap_ = cfg.eval_env.get("action_period", 1)
         n_steps_eval = round(cfg.eval_env["episode_duration"] / (ap_ * 1e-4))
@@ -124,11 +124,11 @@ def main() -> int:
     budget = "its config's steps" if args.budget_s is None else f"{args.budget_s:.0f} s"
     print(f"\nTrue Te p-p [N·m] (reduction against no compensation, %), whole electrical "
           f"periods of 0.5-1.5 s; each agent trained for {budget} on Condition 1")
-    print("| policy | " + " | ".join(s for s, _, _ in scen) + " |")
+    print("| policy | " + " | ".join(s for s, _ in scen) + " |")
     print("|---" * (len(scen) + 1) + "|")
     for name, res_ in table.items():
         cells = []
-        for s, _, _ in scen:
+        for s, _ in scen:
             m = res_[s]
             cells.append("diverged" if m is None else
                          f"{m['Te_pp']:.3f} ({E.reduction(zero[s]['Te_pp'], m['Te_pp']):.0f})")

@@ -18,43 +18,50 @@ from __future__ import annotations
 import numpy as np
 
 from ieds_gym import tasks as T
-from ieds_gym.envs import IEDSEnv
+from ieds_gym.analysis import metrics
+from ieds_gym.envs.rollout import rollout
 from ieds_gym.physics import layout as L
 
 PERIOD = 150  # control periods in one electrical period at 1000 rpm
 F_S = 1000.0 / 60.0 * 4  # electrical frequency, Hz
 MAX_VOLTAGE = 10.0
+ENV = {"action_mode": "harmonic", "action_period": PERIOD, "max_voltage": MAX_VOLTAGE,
+       "episode_duration": 0.45}
 
 
-def run(env: IEDSEnv, a: np.ndarray, n_steps: int = 30, keep: int = 20):
-    env.reset(seed=0)
-    recs = []
-    for _ in range(n_steps):
-        *_, info = env.step(np.asarray(a, np.float32))
-        recs.append(info["records"])
-    te = np.concatenate(recs[-keep:])[:, L.R_TE]
-    t = np.arange(len(te)) * 1e-4
-    lines = np.array([2 * np.mean((te - te.mean()) * np.exp(-2j * np.pi * h * F_S * t))
-                      for h in T.HARMONIC_ORDERS])
+class ConstantActions:
+    """Lane i holds ``actions[i]`` for the whole episode."""
+
+    def __init__(self, actions: np.ndarray):
+        self.actions = np.asarray(actions, np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.actions, state
+
+
+def run(actions: np.ndarray, keep: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """One rollout, a lane per row of ``actions`` (k, 12): the true Te of the last ``keep``
+    electrical periods (k, keep * PERIOD) and its complex f_s / 6 f_s / 12 f_s lines (k, 3)."""
+    a = np.atleast_2d(actions)
+    ro = rollout(ConstantActions(a), ENV, [0] * len(a))
+    te = np.stack([r[-keep * PERIOD:, L.R_TE] for r in ro.records])
+    t = np.arange(te.shape[1]) * 1e-4
+    lines = np.array([[metrics.line_phasor(t, x, h * F_S, window="rect")
+                       for h in T.HARMONIC_ORDERS] for x in te])
     return te, lines
 
 
 def main() -> int:
-    env = IEDSEnv(action_mode="harmonic", action_period=PERIOD, max_voltage=MAX_VOLTAGE,
-                  episode_duration=0.45, record_periods=True)
-    te0, z0 = run(env, np.zeros(12))
+    (te0,), (z0,) = run(np.zeros((1, 12)))
     print(f"no compensation: Te p-p {np.ptp(te0):.3f} N·m, lines "
           + " / ".join(f"{abs(v):.3f}" for v in z0) + " N·m")
     d = 0.05
-    J = np.zeros((3, 12), complex)
-    for i in range(12):
-        a = np.zeros(12)
-        a[i] = d
-        J[:, i] = (run(env, a)[1] - z0) / d
+    _, z = run(d * np.eye(12))  # the 12 finite differences as the lanes of one rollout
+    J = ((z - z0) / d).T
     A = np.vstack([J.real, J.imag])
     a = np.linalg.lstsq(A, -np.concatenate([z0.real, z0.imag]), rcond=None)[0]
     for it in range(3):
-        te, z = run(env, a)
+        (te,), (z,) = run(a[None])
         print(f"iteration {it}: Te p-p {np.ptp(te):.3f} N·m "
               f"({100 * (1 - np.ptp(te) / np.ptp(te0)):.1f} % reduction), lines "
               + " / ".join(f"{abs(v):.4f}" for v in z) + " N·m")

@@ -58,7 +58,7 @@ def as_policy(path: Path):
 
 def measure(path: Path, zero: dict, base: dict) -> dict:
     policy, pol = as_policy(path)
-    m = E.evaluate(policy, pol.env_id, pol.interface_kwargs)
+    m = E.measure_policy(policy, pol.interface_kwargs)
     m["reduction_pct"] = E.reduction(zero["Te_pp"], m["Te_pp"])
     m["bearing_z_reduction_pct"] = [E.reduction(a, b) for a, b in
                                     zip(zero["bearing_z_ac_rms"], m["bearing_z_ac_rms"],
@@ -160,8 +160,8 @@ def main() -> int:
             dest.mkdir(parents=True, exist_ok=True)
             for f in ("policy.npz", "policy.json"):
                 shutil.copy(Path(args.out) / name / "policy" / f, dest / f)
-    zero = E.evaluate(E.ZeroPolicy(2))
-    base = E.evaluate(make_policy("qpmr_ffhc"))
+    zero = E.measure_policy(E.ZeroPolicy(2))
+    base = E.measure_policy(make_policy("qpmr_ffhc"))
     results = {"zero": zero, "qpmr_ffhc": base}
     print(f"Condition 1, true Te over whole electrical periods of 0.5-1.5 s "
           f"({zero['n_periods']} periods)")

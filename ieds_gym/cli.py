@@ -207,7 +207,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from .evaluation.evaluator import add_paired_metrics, evaluate
+    from .evaluation.evaluator import add_paired_metrics, evaluate_entry
     from .evaluation.stats import mean_ci
     from .evaluation.suite import EVAL_SEEDS, get_entries
 
@@ -215,9 +215,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     spec = specs.get(args.policy) or user_policy(args.policy)
     entry = get_entries([args.scenario])[0]
     seeds = args.seeds or EVAL_SEEDS[:3]
-    rows = {spec.name: evaluate(spec, entry, seeds)}
+    rows = {spec.name: evaluate_entry(spec, entry, seeds)}
     if spec.name != "none":
-        rows["none"] = evaluate(specs["none"], entry, seeds)
+        rows["none"] = evaluate_entry(specs["none"], entry, seeds)
     add_paired_metrics(rows)
     out = {"policy": spec.name, "scenario": entry.name, "seeds": list(seeds),
            "per_seed": rows[spec.name], "summary": {}}

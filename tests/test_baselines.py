@@ -1,5 +1,6 @@
-"""Baseline policies: the SB3 predict contract, the env/simulator/fast paths agreeing bit for bit,
-and what the paper's controller and the references do on Conditions 1, 2 and sensor_offset."""
+"""Baseline policies: the SB3 predict contract, the one rollout agreeing bit for bit with a
+per-period loop over the simulator, and what the paper's controller and the references do on
+Conditions 1, 2 and sensor_offset."""
 
 from __future__ import annotations
 
@@ -11,19 +12,13 @@ import pytest
 
 import ieds_gym  # noqa: F401  (registers the ids)
 from baselines.evaluate import pair_figures
-from baselines.gains import PAPER_FFHC_GAIN_SCALE, get_config, qpmr_ffhc_config
+from baselines.gains import PAPER_FFHC_GAIN_SCALE, qpmr_ffhc_config
 from baselines.policies import CONTROLLER_NAMES, HCCPolicy, make_policy, observation_indices
-from baselines.run import (
-    metrics_start,
-    run_config_fast,
-    run_policy_env,
-    run_policy_simulator,
-    run_with_controller,
-)
+from baselines.run import nominal_params, run_with_controller, scenario_policy
 from ieds_gym import tasks as T
-from ieds_gym.physics import layout as L
+from ieds_gym.analysis.simulate import metrics_start, run_with_policies
+from ieds_gym.physics.simulator import Simulator
 from ieds_gym.tasks.scenarios import condition1, condition2, sensor_offset
-from ieds_gym.analysis.simulate import run_scenario, summarize
 
 # ------------------------------------------------------------------- policy contract ---
 
@@ -99,26 +94,46 @@ def test_action_scaling_follows_max_voltage():
     np.testing.assert_allclose(a5, np.clip(2 * a10, -1, 1), rtol=1e-6)
 
 
-# ---------------------------------------------------------------- paths agree exactly ---
+# ------------------------------------------------- the rollout against the simulator ---
 
 
-@pytest.fixture(scope="module")
-def short_c2():
-    return condition2(duration=0.75)
+def simulator_closed_loop(scenario, policy, dt: float = 10e-6) -> np.ndarray:
+    """Reference: the env's timing as a per-period Python loop over the Simulator.
+
+    Pre-roll ``scenario.settle`` without compensation; then each period build the observation
+    from the controller state (float32), ``predict``, clip and scale the action, run one period.
+    """
+    params = scenario.params()
+    sim = Simulator(params, dt)
+    sim.reset(scenario.speed_rpm, scenario.torque_nm)
+    ts = params.control.T_s
+    n_total = int(round(scenario.duration / ts))
+    n_pre = int(round(scenario.settle / ts))
+    ext = scenario.external_torque(sim.p, np.arange(n_total) * ts)
+    rec = [sim.run(n_pre, ext=ext[:n_pre]).records]
+    obs = np.zeros(T.N_OBS, dtype=np.float32)
+    T.build_observation(sim.c, 0.0, 0.0, obs)
+    state = None
+    for k in range(n_pre, n_total):
+        action, state = policy.predict(obs, state, episode_start=np.array([k == n_pre]))
+        comp = T.action_to_voltage(action, policy.max_voltage)
+        rec.append(sim.run(1, comp=comp[None, :], ext=ext[k:k + 1]).records)
+        prev = np.clip(action, -1.0, 1.0).astype(np.float32)
+        T.build_observation(sim.c, float(prev[0]), float(prev[1]), obs)
+    return np.concatenate(rec)
 
 
-@pytest.mark.parametrize("name", ["qpmr_ffhc", "speed_resonant"])
-def test_env_simulator_and_fast_paths_are_identical(short_c2, name):
-    cfg = get_config(name)
-    pol = HCCPolicy(cfg, short_c2.params())
-    a = run_config_fast(short_c2, cfg)
-    b = run_policy_simulator(short_c2, pol)
-    c = run_policy_env(short_c2, pol)
-    for key in ("Te", "i_d_meas", "i_q_meas", "comp_d", "comp_q", "F_mesh2", "F_bearing"):
-        np.testing.assert_array_equal(a.signals[key], b.signals[key], err_msg=key)
-        np.testing.assert_array_equal(a.signals[key], c.signals[key], err_msg=key)
-    assert a.summary["Te_pp"] == c.summary["Te_pp"]
-    assert np.abs(a.signals["comp_q"]).max() > 0.1  # the controller acted
+def test_rollout_lanes_equal_the_simulator_loop():
+    """Two controllers as the lanes of one rollout through the env, each bit for bit the
+    per-period Simulator loop (timing, float32 observation and action, pre-roll)."""
+    sc = condition2(duration=0.75)
+    names = ("qpmr_ffhc", "speed_resonant")
+    runs, without = run_with_policies(sc, {n: scenario_policy(sc, n) for n in names})
+    for name in names:
+        ref = simulator_closed_loop(sc, scenario_policy(sc, name))
+        np.testing.assert_array_equal(runs[name].records, ref, err_msg=name)
+        assert runs[name].summary["window_s"] == without.summary["window_s"]
+    assert np.abs(runs["qpmr_ffhc"].signals["comp_q"]).max() > 0.1  # the controller acted
 
 
 def test_sb3_evaluate_policy_runs_the_baseline():
@@ -145,13 +160,14 @@ def test_sb3_evaluate_policy_runs_the_baseline():
 
 def test_run_with_controller_returns_with_and_without(tmp_path):
     sc = condition1(duration=0.7)
-    w, wo = run_with_controller(sc, "qpmr", path="auto")
-    assert w.summary["path"] == "env"
+    w, wo = run_with_controller(sc, "qpmr")
+    assert w.summary["controller"] == "qpmr"
     assert w.summary["window_s"] == wo.summary["window_s"]
     assert w.summary["window_s"][0] == pytest.approx(metrics_start(sc), abs=1e-3)
     assert set(w.signals) == set(wo.signals)
     assert len(w.signals["t"]) == len(wo.signals["t"]) == 7000
     np.testing.assert_array_equal(w.signals["Te"][:2000], wo.signals["Te"][:2000])  # pre-roll
+    assert not np.array_equal(w.signals["Te"][2000:], wo.signals["Te"][2000:])
     from ieds_gym.analysis.simulate import save_run
 
     save_run(w, tmp_path, figures=False)
@@ -163,13 +179,13 @@ def test_run_with_controller_returns_with_and_without(tmp_path):
 
 @pytest.fixture(scope="module")
 def figures():
-    """pair_figures of every controller on the three paper scenarios (fast path, 10 us)."""
+    """pair_figures of every controller on the three paper scenarios (one rollout each, a
+    lane per controller, 10 us)."""
     out = {}
     for sc in (condition1(), condition2(), sensor_offset()):
-        without = run_scenario(sc)
-        without.summary.update(summarize(sc, without.signals, t_start=metrics_start(sc)))
-        out[sc.name] = {n: pair_figures(run_config_fast(sc, get_config(n)), without)
-                        for n in CONTROLLER_NAMES}
+        runs, without = run_with_policies(sc, {n: scenario_policy(sc, n)
+                                               for n in CONTROLLER_NAMES})
+        out[sc.name] = {n: pair_figures(runs[n], without) for n in CONTROLLER_NAMES}
     return out
 
 
@@ -191,10 +207,11 @@ def test_condition1_paper_controller_reproduces_45_percent(figures):
 
 def test_condition1_ffhc_gain_decides_the_figure():
     sc = condition1(duration=1.0)
-    without = run_scenario(sc)
-    without.summary.update(summarize(sc, without.signals, t_start=metrics_start(sc)))
-    reds = [pair_figures(run_config_fast(sc, qpmr_ffhc_config(gain_scale=g)),
-                         without)["reduction_pct"]["Te_pp"] for g in (0.1, 0.2, 1.0)]
+    design = nominal_params(sc.params())
+    gains = ("0.1", "0.2", "1.0")
+    runs, without = run_with_policies(sc, {g: HCCPolicy(qpmr_ffhc_config(gain_scale=float(g)),
+                                                        design) for g in gains})
+    reds = [pair_figures(runs[g], without)["reduction_pct"]["Te_pp"] for g in gains]
     assert reds[0] < reds[1] < reds[2]
     assert reds[2] > 70.0  # full design gain: MODEL_NOTES' ~80 %
     assert PAPER_FFHC_GAIN_SCALE == 0.2
@@ -268,13 +285,3 @@ def test_random_operating_points_stay_stable(name):
         worse += pp_c > 1.5 * pp_0
     env.close()
     assert worse <= 1, name
-
-
-@pytest.mark.slow
-def test_env_path_full_condition1_equals_fast_path():
-    sc = condition1()
-    cfg = get_config("qpmr_ffhc")
-    a = run_config_fast(sc, cfg)
-    c = run_policy_env(sc, HCCPolicy(cfg, sc.params()))
-    np.testing.assert_array_equal(a.signals["Te"], c.signals["Te"])
-    assert c.status == L.ST_OK

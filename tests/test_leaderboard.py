@@ -7,7 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
+from ieds_gym.cli import main, user_policy
+from ieds_gym.evaluation.evaluator import (
+    PolicyError,
+    PolicySpec,
+    ZeroPolicy,
+    evaluate_entry,
+)
 from ieds_gym.evaluation.report import run_leaderboard
 from ieds_gym.evaluation.suite import (
     EVAL_SEEDS,
@@ -18,7 +24,6 @@ from ieds_gym.evaluation.suite import (
     default_suite,
     get_entries,
 )
-from ieds_gym.cli import main, user_policy
 from ieds_gym.tasks.scenarios import condition1, condition2
 
 
@@ -57,7 +62,7 @@ def test_suite_is_versioned_and_seeds_disjoint_from_training():
 
 
 def test_evaluate_metrics_are_physical_and_paired():
-    rows = evaluate(PolicySpec("none", ZeroPolicy), TINY, [1, 2])
+    rows = evaluate_entry(PolicySpec("none", ZeroPolicy), TINY, [1, 2])
     assert [r["seed"] for r in rows] == [1, 2]
     r = rows[0]
     assert r["Te_mean"] == pytest.approx(10.0, rel=0.01)
@@ -89,10 +94,10 @@ def test_tiny_leaderboard_is_reproducible_and_ranks(tmp_path):
 def test_user_policy_entry_point_and_bad_inputs(tmp_path):
     spec = user_policy("tests.test_leaderboard:PFeedback")
     assert spec.kind == "user" and spec.name == "PFeedback"
-    rows = evaluate(spec, TINY, [5])
+    rows = evaluate_entry(spec, TINY, [5])
     assert rows[0]["comp_rms"] > 0
     with pytest.raises(PolicyError, match=r"action of shape \(1, 3\); the env expects \(1, 2\)"):
-        evaluate(PolicySpec("bad", WrongShape), TINY, [5])
+        evaluate_entry(PolicySpec("bad", WrongShape), TINY, [5])
     with pytest.raises(PolicyError, match="cannot import"):
         user_policy("tests.test_leaderboard:Missing")
     with pytest.raises(PolicyError, match="neither an existing model path"):
@@ -116,6 +121,6 @@ def test_evaluate_command(tmp_path, capsys):
 def test_transient_entry_measures_the_harmonic_part():
     """Condition 2's load step would dominate raw p-p; the high-passed p-p stays near the
     steady ripple and the mean is the raw mean."""
-    r = evaluate(PolicySpec("none", ZeroPolicy), TINY_SHOCK, [1])[0]
+    r = evaluate_entry(PolicySpec("none", ZeroPolicy), TINY_SHOCK, [1])[0]
     assert 1.5 < r["Te_pp"] < 8.0  # the raw p-p through the shock exceeds 14 N·m
     assert r["Te_mean"] > 11.0  # the shock raises the mean torque inside the window (10 N·m)

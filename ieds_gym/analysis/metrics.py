@@ -30,6 +30,7 @@ __all__ = [
     "force_stats",
     "line_amplitude",
     "line_amplitudes",
+    "line_phasor",
     "mean_pp_acrms",
     "reduction_pct",
     "ripple_summary",
@@ -372,10 +373,40 @@ def line_amplitude(
     return _line_amplitude_checked(t_arr, dt, x_arr, w, freq_hz, "freq_hz")
 
 
+def line_phasor(
+    t: npt.ArrayLike, x: npt.ArrayLike, freq_hz: float, window: str = "hann"
+) -> complex:
+    """Complex amplitude ``P`` of the line at exactly ``freq_hz``: the component is
+    ``Re(P exp(2j*pi*f*(t - t[0])))``, so ``abs(P)`` is :func:`line_amplitude` and
+    ``angle(P)`` its phase at ``t[0]`` (rad).
+
+    Args and Raises: as :func:`line_amplitude`.
+    """
+    t_arr, dt = _uniform_time(t)
+    x_arr = _signal_like_t(x, t_arr)
+    w = _window_weights(window, t_arr.size)
+    return _line_phasor_checked(t_arr, dt, x_arr, w, freq_hz, "freq_hz")
+
+
 def _line_amplitude_checked(
     t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray, freq_hz: float, name: str
 ) -> float:
     """Core of :func:`line_amplitude` on already validated arrays."""
+    acc = _windowed_dft(t, dt, x, w, freq_hz, name)
+    return float(2.0 * np.abs(acc) / np.sum(w))
+
+
+def _line_phasor_checked(
+    t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray, freq_hz: float, name: str
+) -> complex:
+    """Core of :func:`line_phasor` on already validated arrays."""
+    return complex(2.0 * _windowed_dft(t, dt, x, w, freq_hz, name) / np.sum(w))
+
+
+def _windowed_dft(
+    t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray, freq_hz: float, name: str
+) -> complex:
+    """``sum(w * (x - mean(x)) * exp(-2j*pi*f*(t - t[0])))`` at an allowed frequency."""
     f = _as_finite_float(freq_hz, name)
     duration = t.size * dt
     f_min = 1.0 / duration
@@ -386,8 +417,7 @@ def _line_amplitude_checked(
             f"(>= one period in the {duration:.6g} s record, <= Nyquist); got {f}"
         )
     phase = np.exp(-2j * np.pi * f * (t - t[0]))
-    acc = np.sum(w * (x - np.mean(x)) * phase)
-    return float(2.0 * np.abs(acc) / np.sum(w))
+    return complex(np.sum(w * (x - np.mean(x)) * phase))
 
 
 def line_amplitudes(

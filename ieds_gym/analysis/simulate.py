@@ -1,8 +1,19 @@
-"""Run a scenario on the simulator and summarise it from physical signals.
+"""Run a scenario, uncompensated or with a policy, and summarise it from physical signals.
 
-``run_scenario`` returns the signals (SI, sampled every control period) and a summary;
-``save_run`` writes ``signals.npz``, ``summary.json`` and the figures. The CLI's ``simulate``
-command is a thin layer over these.
+``run_scenario`` runs the plain drive on the simulator; ``run_with_policy`` (one policy) and
+``run_with_policies`` (several, as the lanes of one rollout) run policies closed loop through
+the env (:func:`ieds_gym.envs.rollout.rollout`) and return them with the uncompensated run,
+both measured over the same window. Each returns the signals (SI, sampled every control
+period) and a summary; ``save_run`` writes ``signals.npz``, ``summary.json`` and the figures.
+The CLI's ``simulate`` command is a thin layer over these.
+
+Timing of a controlled run (the env's): the drive pre-rolls ``scenario.settle`` with zero
+compensation from its equilibrium, then the policy starts with fresh memory; each period the
+observation is the sample at the end of the last control period, and the action is added to
+the current-loop output over the next one. The records cover the whole scenario from t = 0:
+the pre-roll rows are those of the uncompensated run, which the env's pre-roll equals bit for
+bit. The summary window starts :data:`CONVERGENCE_S` after the policy starts
+(:func:`metrics_start`), so the steady state is measured, not the controller's convergence.
 """
 
 from __future__ import annotations
@@ -10,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,10 +29,16 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from . import metrics
+from ..envs.rollout import PolicyPerLane, rollout
 from ..physics import layout as L
 from ..physics.simulator import DivergenceError, Simulator
 from ..tasks.scenarios import Scenario
+from . import metrics
+
+#: Time allowed for a controller to converge before the summary window of a controlled run
+#: starts, s. The QPMR's resonant terms settle in 30-60 ms, the FFHC's in about 50 ms; 0.3 s
+#: leaves a wide margin and still gives Condition 1 a 1.0 s window (66 electrical periods).
+CONVERGENCE_S = 0.3
 
 PAPER_FIGURES_NOTE = ("paper: Cui et al. 2025, Sec. 3.2.1, 4.2.1 and Table 8; mean mesh forces "
                       "in the paper follow its eq. 18-19, which inflate them (MODEL_NOTES s.2)")
@@ -42,6 +60,7 @@ class SimulationResult:
     summary: dict[str, Any]
     status: int = L.ST_OK
     extras: dict[str, Any] = field(default_factory=dict)
+    records: np.ndarray | None = None  # (n, layout.N_REC), the raw records of the signals
 
 
 def records_to_signals(rec: np.ndarray) -> dict[str, np.ndarray]:
@@ -154,7 +173,85 @@ def run_scenario(scenario: Scenario, dt: float = 10e-6, progress: bool = False,
     if status == L.ST_OK:
         summary.update(summarize(scenario, sig))
     summary.update(run_metadata(scenario, dt, wall))
-    return SimulationResult(scenario, sig, summary, status)
+    return SimulationResult(scenario, sig, summary, status, records=rec)
+
+
+def metrics_start(scenario: Scenario) -> float:
+    """Start of the summary window of a controlled run, s: the pre-roll ``scenario.settle`` +
+    :data:`CONVERGENCE_S`, or half of what follows the pre-roll when the scenario is shorter
+    than 2 x that."""
+    return scenario.settle + min(CONVERGENCE_S, 0.5 * (scenario.duration - scenario.settle))
+
+
+def _summarised(scenario: Scenario, rec: np.ndarray, status: int, dt: float, wall: float,
+                t_start: float, extra: dict[str, Any]) -> SimulationResult:
+    sig = records_to_signals(rec)
+    summary: dict[str, Any] = {"status": L.STATUS_TEXT[status], "diverged": status != L.ST_OK}
+    if status == L.ST_OK:
+        summary.update(summarize(scenario, sig, t_start=t_start))
+    summary.update(run_metadata(scenario, dt, wall))
+    summary.update(extra)
+    return SimulationResult(scenario, sig, summary, status, records=rec)
+
+
+def run_with_policies(scenario: Scenario, policies: Mapping[str, Any], *,
+                      env_kwargs: Mapping[str, Any] | None = None, dt: float = 10e-6,
+                      seed: int = 0, progress: bool = False,
+                      ) -> tuple[dict[str, SimulationResult], SimulationResult]:
+    """Run each policy closed loop on ``scenario`` (one rollout, a lane per policy).
+
+    Args:
+        scenario: what to simulate; the episode is the scenario after its pre-roll, cut to
+            a whole number of agent steps.
+        policies: name -> policy with SB3's batched ``predict`` (may be empty: then only the
+            uncompensated run).
+        env_kwargs: env arguments the policies need (``action_mode``, ``action_period``,
+            ``max_voltage``, ...), the same for all of them.
+        dt: integration step, s.
+        seed: the env seed of every lane (the scenario's randomisation, if any).
+        progress: show progress bars.
+
+    Returns:
+        ``({name: result with the policy}, result without compensation)``, all summarised over
+        the same window (from :func:`metrics_start`). A diverged policy's result holds its
+        records up to the failure and its ``status``.
+    """
+    without = run_scenario(scenario, dt=dt, progress=progress)
+    if without.status != L.ST_OK:
+        raise DivergenceError(f"the uncompensated drive of {scenario.name!r} failed: "
+                              f"{without.summary['status']}", without.records, without.status)
+    t0 = metrics_start(scenario)
+    without.summary.update(summarize(scenario, without.signals, t_start=t0))
+    ts = scenario.params().control.T_s
+    kw = {"scenario": scenario, "dt": dt, **(env_kwargs or {})}
+    step = int(kw.get("action_period", 1)) * ts
+    n_steps = int(math.floor((scenario.duration - scenario.settle) / step + 1e-6))
+    kw["episode_duration"] = n_steps * step
+    names = list(policies)
+    pols = [policies[k] for k in names]
+    if not pols:
+        return {}, without
+    run = rollout(pols[0] if len(pols) == 1 else PolicyPerLane(pols), kw, [seed] * len(pols),
+                  name=names[0] if len(pols) == 1 else "+".join(names), progress=progress)
+    n_pre = int(round(scenario.settle / ts))
+    out = {}
+    for i, name in enumerate(names):
+        rec = np.concatenate([without.records[:n_pre], run.records[i]])
+        out[name] = _summarised(scenario, rec, int(run.status[i]), dt, run.wall_s, t0,
+                                {"controller": name, "seed": seed})
+    return out, without
+
+
+def run_with_policy(scenario: Scenario, policy: Any, *, name: str | None = None,
+                    env_kwargs: Mapping[str, Any] | None = None, dt: float = 10e-6,
+                    seed: int = 0, progress: bool = False,
+                    ) -> tuple[SimulationResult, SimulationResult]:
+    """Run one policy closed loop on ``scenario``: ``(with, without)`` results, see
+    :func:`run_with_policies`; ``name`` (default the class name) labels the summary."""
+    name = name or getattr(policy, "name", None) or type(policy).__name__
+    res, without = run_with_policies(scenario, {name: policy}, env_kwargs=env_kwargs, dt=dt,
+                                     seed=seed, progress=progress)
+    return res[name], without
 
 
 def run_metadata(scenario: Scenario, dt: float, wall_s: float) -> dict[str, Any]:
@@ -228,5 +325,6 @@ def save_run(result: SimulationResult, out_dir: str | Path, figures: bool = True
     return out
 
 
-__all__ = ["DivergenceError", "SimulationResult", "run_scenario", "save_run", "summarize",
-           "paper_comparison", "format_table", "records_to_signals"]
+__all__ = ["CONVERGENCE_S", "DivergenceError", "SimulationResult", "format_table",
+           "metrics_start", "paper_comparison", "records_to_signals", "run_scenario",
+           "run_with_policies", "run_with_policy", "save_run", "summarize"]

@@ -540,7 +540,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     1. Termination (physical failure only): the kernel status is not `layout.ST_OK`, i.e. a
        state became non-finite or the current vector exceeded the abort current
        `params.control.abort_current_factor x` peak-torque current (2 x 654.8 = 1309.5 A for
-       the paper preset). `info["diverged"] = True`, `info["termination_reason"]` gives
+       the paper preset). `info["diverged"] = True`, `info["status"]` is the status code
+       (`layout.ST_*`) and `info["termination_reason"]` its text
        `layout.STATUS_TEXT[status]`; the observation is the last finite one.
     2. Truncation: the episode has run `episode_duration` (default 0.5 s = 5000 steps). The
        env truncates itself at its own limit, and the ids are registered with
@@ -770,6 +771,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         terminated = st != L.ST_OK
         if terminated:
             info["termination_reason"] = L.STATUS_TEXT[st]
+            info["status"] = st
             self._needs_reset = True
         if self.config.record_periods:
             info["records"] = rec.copy()

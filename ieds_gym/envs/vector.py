@@ -313,6 +313,8 @@ class IEDSVectorEnv(VectorEnv):
                     reason[i] = L.STATUS_TEXT[int(status[i])]
                 infos["termination_reason"] = reason
                 infos["_termination_reason"] = failed
+                infos["status"] = status.astype(np.int64)
+                infos["_status"] = failed
             if records is not None:
                 if n_stepped < n:
                     records[~stepped] = 0.0

@@ -17,8 +17,12 @@ from typing import Any
 import numpy as np
 
 from ..analysis import metrics
+from ..envs.rollout import PolicyError, Rollout, ZeroPolicy, rollout
 from ..physics import layout as L
 from .suite import SuiteEntry
+
+__all__ = ["METRICS", "PolicyError", "PolicySpec", "ZeroPolicy", "add_paired_metrics",
+           "evaluate_entry", "lane_metrics", "run_entry"]
 
 #: Metrics per (policy, entry, seed); lower is better for all but ``Te_pp_reduction_pct``.
 METRICS: dict[str, str] = {
@@ -50,44 +54,11 @@ class PolicySpec:
     source: str = ""
 
 
-class ZeroPolicy:
-    """No compensation: the plain drive (the leaderboard's zero)."""
-
-    def __init__(self, action_dim: int = 2):
-        self.action_dim = action_dim
-
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(observation)
-        n = obs.shape[0] if obs.ndim == 2 else 1
-        a = np.zeros((n, self.action_dim), np.float32)
-        return (a if obs.ndim == 2 else a[0]), state
-
-
-class PolicyError(ValueError):
-    """A policy broke the interface (wrong action shape, non-finite actions, no predict)."""
-
-
-def _check_action(spec: PolicySpec, act: Any, n: int, dim: int) -> np.ndarray:
-    a = np.asarray(act, dtype=np.float32)
-    if a.shape != (n, dim):
-        raise PolicyError(f"policy {spec.name!r} returned an action of shape {a.shape}; the "
-                          f"env expects ({n}, {dim}) for {n} lanes (action space "
-                          f"Box(-1, 1, ({dim},)))")
-    if not np.all(np.isfinite(a)):
-        raise PolicyError(f"policy {spec.name!r} returned non-finite actions")
-    return a
-
-
 def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
-              env_id: str = "ieds_gym/TorqueRipple-v0") -> dict[str, Any]:
-    """Run ``spec`` on ``entry`` for every seed (one lane each).
-
-    Returns:
-        ``{"records": [per-lane (n, N_REC) arrays], "diverged": [bool], "reason": [str|None]}``
-    """
+              env_id: str = "ieds_gym/TorqueRipple-v0") -> Rollout:
+    """Run ``spec`` on ``entry`` for every seed (one lane each): :func:`rollout` with the
+    entry's env arguments and the policy's own."""
     from .. import ENV_IDS
-    from ..envs.vector import IEDSVectorEnv  # the env layer sits below the benchmark
 
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id = {env_id!r} is unknown; allowed: {sorted(ENV_IDS)}")
@@ -95,43 +66,8 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
         raise PolicyError(f"{spec!r} is not a PolicySpec")
     kwargs = {"reward_mode": ENV_IDS[env_id], "scenario": entry.scenario,
               "episode_duration": entry.episode_duration,
-              "domain_randomization": entry.randomization, "record_periods": True,
-              **spec.env_kwargs}
-    n = len(seeds)
-    venv = IEDSVectorEnv(num_envs=n, autoreset_mode="Disabled", **kwargs)
-    policy = spec.make()
-    if not callable(getattr(policy, "predict", None)):
-        raise PolicyError(f"policy {spec.name!r} ({type(policy).__name__}) has no predict("
-                          "observation, state, episode_start, deterministic) method")
-    dim = int(venv.single_action_space.shape[0])
-    obs, _ = venv.reset(seed=[int(s) for s in seeds])
-    state = None
-    start = np.ones(n, bool)
-    recs: list[np.ndarray] = []
-    alive = np.ones(n, bool)
-    reasons: list[str | None] = [None] * n
-    steps = venv.max_episode_steps
-    lengths = np.zeros(n, np.int64)
-    for _ in range(steps):
-        act, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
-        a = _check_action(spec, act, n, dim)
-        obs, _, term, trunc, info = venv.step(a)
-        start = np.zeros(n, bool)
-        r = np.array(info["records"], copy=True)  # (n, action_period, N_REC)
-        recs.append(r)
-        lengths[alive] += r.shape[1]
-        for i in np.flatnonzero(term & alive):
-            reasons[i] = str(info["termination_reason"][i])
-            alive[i] = False
-        if not alive.any() or np.all(trunc | ~alive):
-            break
-    venv.close()
-    rec = np.concatenate(recs, axis=1)
-    out = []
-    for i in range(n):
-        ri = rec[i, :lengths[i]]
-        out.append(ri[np.all(np.isfinite(ri), axis=1)])
-    return {"records": out, "diverged": [r is not None for r in reasons], "reason": reasons}
+              "domain_randomization": entry.randomization, **spec.env_kwargs}
+    return rollout(spec.make(), kwargs, seeds, name=spec.name)
 
 
 def lane_metrics(rec: np.ndarray, entry: SuiteEntry, pole_pairs: int = 4,
@@ -181,26 +117,26 @@ def highpass(rec: np.ndarray, f_cut: float, fs: float) -> np.ndarray:
     return out
 
 
-def evaluate(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
-             env_id: str = "ieds_gym/TorqueRipple-v0",
-             traces: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
-             trace_name: str | None = None) -> list[dict[str, Any]]:
-    """Per-seed metric dicts (a diverged lane has ``diverged``, its reason and no metrics).
+def evaluate_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
+                   env_id: str = "ieds_gym/TorqueRipple-v0",
+                   traces: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+                   trace_name: str | None = None) -> list[dict[str, Any]]:
+    """Per-seed metric dicts of ``spec`` on ``entry`` (a diverged lane has ``diverged``, its
+    reason and no metrics).
 
     With ``traces``, the first lane's (t, Te) over the metric window is stored under
     ``trace_name`` (for the spectra figure).
     """
     run = run_entry(spec, entry, seeds, env_id)
     p = entry.scenario.params()
-    if traces is not None and run["records"] and not run["diverged"][0]:
-        rec = run["records"][0]
+    if traces is not None and run.records and not run.diverged[0]:
+        rec = run.records[0]
         t = rec[:, L.R_T]
         f_e = p.motor.pole_pairs * entry.scenario.speed_rpm / 60.0
         sl = metrics.whole_period_window(t, f_e, t_start=t[0] + entry.metric_start)
         traces[trace_name or spec.name] = (t[sl], rec[sl, L.R_TE])
     out = []
-    for seed, rec, dv, why in zip(seeds, run["records"], run["diverged"], run["reason"],
-                                  strict=True):
+    for seed, rec, dv, why in zip(seeds, run.records, run.diverged, run.reasons, strict=True):
         row: dict[str, Any] = {"seed": int(seed), "diverged": bool(dv), "reason": why}
         if not dv:
             row.update(lane_metrics(rec, entry, p.motor.pole_pairs))

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate, finite
+from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate_entry, finite
 from .stats import mean_ci
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 
@@ -46,7 +46,7 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
         for spec in policies:
             if bar is not None:
                 bar.set_postfix_str(f"{spec.name} @ {entry.name}")
-            rows[spec.name] = evaluate(spec, entry, seeds, env_id,
+            rows[spec.name] = evaluate_entry(spec, entry, seeds, env_id,
                                        traces=traces.setdefault(entry.name, {}),
                                        trace_name=spec.name)
             if bar is not None:
