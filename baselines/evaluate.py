@@ -8,35 +8,37 @@ same time grid. Windows:
 * steady scenarios (Condition 1, sensor offset, operating points): from
   :func:`ieds_gym.analysis.simulate.metrics_start` (pre-roll + controller convergence) to the
   end, whole electrical periods, plain p-p and AC RMS (what the paper's 2.37 -> 1.30 N·m means);
-* Condition 2: the *shock window* :data:`SHOCK_WINDOW` (0.5-0.8 s: the 0.1 s shock and 0.2 s
-  after its release). There the torque and forces change by tens of N·m and N on purpose (the
-  speed loop and the 8.5 and 29 Hz drivetrain modes), so the ripple is the harmonic part of the
-  signal, :func:`harmonic`: a zero-phase 4th-order Butterworth high-pass at half the electrical
-  frequency; its p-p and RMS are reported. The current overshoot: the peak of ``i_q`` above
-  its mean over the last half of the shock (the speed loop's doing, mostly), and the peaks of
-  the harmonic parts of ``i_d`` and ``i_q`` (what a harmonic current controller acts on);
+* a scenario with a load step (Condition 2): the *shock window* :data:`SHOCK_WINDOW` (0.5-0.8 s:
+  the 0.1 s shock and 0.2 s after its release, the leaderboard's ``condition2`` window). There
+  the torque and forces change by tens of N·m and N on purpose (the speed loop and the 8.5 and
+  29 Hz drivetrain modes), so the ripple is the harmonic part of the signals
+  (:func:`ieds_gym.analysis.metrics.harmonic_part`, the leaderboard's high-pass); its p-p and
+  AC RMS are reported. The current overshoot: the peak of ``i_q`` above its mean over the last
+  half of the shock (the speed loop's doing, mostly), and the peaks of the harmonic parts of
+  ``i_d`` and ``i_q`` (what a harmonic current controller acts on);
 * RMSE (the paper's "RMSE after adopting HCC", read as the RMS difference between the signals
   with and without HCC, the paper's Tables 10-12): from
   :func:`ieds_gym.analysis.simulate.metrics_start` to the end, for every scenario.
+
+Every figure is read from :func:`ieds_gym.analysis.metrics.summarise`, the summary the
+leaderboard reads.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from ieds_gym.analysis import metrics
 from ieds_gym.analysis.simulate import SimulationResult, metrics_start
+from ieds_gym.tasks.scenarios import Scenario
 
-__all__ = ["PAPER_RMSE", "RMSE_KEYS", "SHOCK_WINDOW", "harmonic", "pair_figures", "ripple",
+__all__ = ["PAPER_RMSE", "RMSE_KEYS", "SHOCK_WINDOW", "figure_window", "pair_figures",
            "rmse_figures", "run_figures"]
 
 #: Shock window of Condition 2, s (shock 0.5-0.6 s).
 SHOCK_WINDOW = (0.5, 0.8)
-#: Last half of the shock, s: the reference level of the i_q overshoot.
-SHOCK_PLATEAU = (0.55, 0.6)
 
 #: RMSE quantities (signal key, label, unit).
 RMSE_KEYS: tuple[tuple[str, str, str], ...] = (
@@ -46,7 +48,7 @@ RMSE_KEYS: tuple[tuple[str, str, str], ...] = (
     ("F_b1z", "F_b1z", "N"), ("F_b2z", "F_b2z", "N"), ("F_b3z", "F_b3z", "N"),
 )
 
-#: The paper's RMSE values (Cui 2025 Tables 10-12; shared/paper/paper_figures.json), by
+#: The paper's RMSE values (Cui 2025 Tables 10-12), by
 #: scenario; Table 12 (bearing forces) does not say which condition, listed under condition1.
 PAPER_RMSE: dict[str, dict[str, float]] = {
     "condition1": {"i_d": 1.11, "i_q": 0.24, "acc_1": 20.04, "acc_3": 3.40, "acc_4": 1.17,
@@ -63,73 +65,30 @@ def _signal(r: SimulationResult, key: str) -> np.ndarray:
     return r.signals[key]
 
 
-def electrical_window(r: SimulationResult) -> int:
-    """Samples in one electrical period at the scenario's reference speed."""
-    sc = r.scenario
-    p = sc.params()
-    return max(2, int(round(60.0 / (p.motor.pole_pairs * sc.speed_rpm) / p.control.T_s)))
+def figure_window(scenario: Scenario) -> metrics.Window:
+    """The window of a run's figures (see the module docstring)."""
+    if scenario.load_steps:
+        return metrics.Window(*SHOCK_WINDOW, highpass=True)
+    return metrics.Window(metrics_start(scenario))
 
 
-def ripple(x: np.ndarray, w: int) -> np.ndarray:
-    """``x`` minus its centred moving mean over ``w`` samples (edges: shrinking window)."""
-    c = np.concatenate([[0.0], np.cumsum(x)])
-    n = len(x)
-    i = np.arange(n)
-    lo = np.clip(i - w // 2, 0, n)
-    hi = np.clip(lo + w, 0, n)
-    lo = np.clip(hi - w, 0, n)
-    return x - (c[hi] - c[lo]) / (hi - lo)
-
-
-def harmonic(x: np.ndarray, f_e: float, ts: float) -> np.ndarray:
-    """Harmonic part of ``x``: zero-phase 4th-order Butterworth high-pass at ``f_e / 2``."""
-    from scipy.signal import butter, sosfiltfilt
-
-    sos = butter(4, 0.5 * f_e, btype="highpass", fs=1.0 / ts, output="sos")
-    return sosfiltfilt(sos, x)
-
-
-def _f_e(r: SimulationResult) -> tuple[float, float]:
-    p = r.scenario.params()
-    return p.motor.pole_pairs * r.scenario.speed_rpm / 60.0, p.control.T_s
-
-
-def _mask(r: SimulationResult, t0: float, t1: float | None = None) -> np.ndarray:
-    t = r.signals["t"]
-    return (t >= t0 - 1e-12) & (t < (t1 if t1 is not None else math.inf) - 1e-12)
+def _mask(r: SimulationResult, t0: float) -> np.ndarray:
+    return r.signals["t"] >= t0 - 1e-12
 
 
 def run_figures(r: SimulationResult) -> dict[str, Any]:
     """Figures of one run (see the module docstring for the windows)."""
     sc = r.scenario
-    out: dict[str, Any] = {}
-    shock = bool(sc.load_steps)
-    s = r.summary
-    out["Te_mean"] = s["Te_mean"]
-    out["lines"] = {k: s["lines"][k]["amplitude"] for k in ("f_s", "6f_s", "12f_s")}
-    if shock:
-        f_e, ts = _f_e(r)
-        m = _mask(r, *SHOCK_WINDOW)
-        te = harmonic(r.signals["Te"], f_e, ts)[m]
-        out["Te_pp"] = float(te.max() - te.min())
-        out["Te_ac_rms"] = float(np.sqrt(np.mean(te ** 2)))
-        out["bearing_z_ac_rms"] = [
-            float(np.std(harmonic(r.signals["F_bearing"][:, j, 2], f_e, ts)[m]))
-            for j in range(3)]
-        iq = r.signals["i_q"]
-        plateau = float(np.mean(iq[_mask(r, *SHOCK_PLATEAU)]))
-        out["i_q_peak"] = float(iq[m].max())
-        out["i_q_overshoot"] = float(iq[m].max() - plateau)
-        out["i_d_peak"] = float(np.abs(r.signals["i_d"][m]).max())
-        out["i_d_harmonic_peak"] = float(np.abs(harmonic(r.signals["i_d"], f_e, ts)[m]).max())
-        out["i_q_harmonic_peak"] = float(np.abs(harmonic(iq, f_e, ts)[m]).max())
-        out["speed_dip_rpm"] = float(sc.speed_rpm - r.signals["speed_rpm"][m].min())
-    else:
-        out["Te_pp"] = s["Te_pp"]
-        out["Te_ac_rms"] = s["Te_ac_rms"]
-        out["bearing_z_ac_rms"] = [s["F_bearing"][f"shaft{j + 1}_z"]["ac_rms"] for j in range(3)]
-        out["i_d_pp"] = s["i_d_pp"]
-        out["i_q_pp"] = s["i_q_pp"]
+    s = metrics.summarise(r.records, sc, figure_window(sc))
+    out: dict[str, Any] = {
+        "Te_mean": s["Te_mean"], "Te_pp": s["Te_pp"], "Te_ac_rms": s["Te_ac_rms"],
+        "lines": {k: s["lines"][k]["amplitude"] for k in ("f_s", "6f_s", "12f_s")},
+        "bearing_z_ac_rms": [s["F_bearing"][f"shaft{j}_z"]["ac_rms"] for j in (1, 2, 3)],
+        "i_d_pp": s["i_d_pp"], "i_q_pp": s["i_q_pp"]}
+    if sc.load_steps:
+        out.update({k: s[k] for k in ("i_q_peak", "i_q_overshoot", "i_d_peak",
+                                      "i_d_harmonic_peak", "i_q_harmonic_peak",
+                                      "speed_dip_rpm")})
     return out
 
 

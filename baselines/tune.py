@@ -10,7 +10,7 @@
     1250 rpm / 12 N·m on the paper drive, and a load step (900 rpm, 8 -> 20 N·m at the
     differential for 0.1 s from 0.6 s) so that a gain that is quiet in steady state but rings
     in a transient loses. Objective: the mean over the set of the Te ripple relative to the
-    uncompensated drive (steady: p-p over whole periods from 0.5 s; load step: RMS of the
+    uncompensated drive (steady: p-p over whole periods from 0.5 s; load step: AC RMS of the
     harmonic part, high-pass at f_s / 2, over 0.6-0.9 s). A candidate is refused when it
     diverges, moves the mean torque by more than 1 % in steady state, or clips the action in
     more than 1 % of the periods. Each parameter in turn is set to the best value of its grid
@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ieds_gym.analysis import metrics
 from ieds_gym.analysis.simulate import (
     SimulationResult,
     format_table,
@@ -42,7 +43,6 @@ from ieds_gym.analysis.simulate import (
 from ieds_gym.physics import layout as L
 from ieds_gym.tasks.scenarios import LoadStep, Scenario, condition1, operating_point
 
-from .evaluate import harmonic
 from .gains import (
     FFHCGains,
     HCCConfig,
@@ -103,13 +103,11 @@ def run_configs(sc: Scenario, configs: list[HCCConfig], dt: float
     return [res[str(i)] for i in range(len(configs))], without
 
 
-def _step_ripple(sig: dict[str, np.ndarray], sc: Scenario) -> float:
-    """RMS of the harmonic part of Te over :data:`STEP_WINDOW`."""
-    p = sc.params()
-    te = harmonic(sig["Te"], p.motor.pole_pairs * sc.speed_rpm / 60.0, p.control.T_s)
-    t = sig["t"]
-    m = (t >= STEP_WINDOW[0]) & (t < STEP_WINDOW[1])
-    return float(np.sqrt(np.mean(te[m] ** 2)))
+def _step_ripple(r: SimulationResult) -> float:
+    """AC RMS of the harmonic part of Te over :data:`STEP_WINDOW` (the leaderboard's
+    high-pass, :func:`ieds_gym.analysis.metrics.harmonic_part`)."""
+    return metrics.summarise(r.records, r.scenario,
+                             metrics.Window(*STEP_WINDOW, highpass=True))["Te_ac_rms"]
 
 
 def tuning_objectives(cfgs: list[HCCConfig], scenarios: tuple[Scenario, ...],
@@ -131,7 +129,7 @@ def tuning_objectives(cfgs: list[HCCConfig], scenarios: tuple[Scenario, ...],
             clip = float(np.mean((np.abs(r.signals["comp_d"][m]) >= vmax * (1 - 1e-6))
                                  | (np.abs(r.signals["comp_q"][m]) >= vmax * (1 - 1e-6))))
             if sc.load_steps:
-                rel = _step_ripple(r.signals, sc) / _step_ripple(b.signals, sc)
+                rel = _step_ripple(r) / _step_ripple(b)
                 mean_err = 0.0
             else:
                 rel = s["Te_pp"] / b.summary["Te_pp"]

@@ -39,3 +39,25 @@ def test_normalized_score():
     assert normalized_score(0.5, 2.37, 1.30) > 1.0
     with pytest.raises(ValueError, match="undefined"):
         normalized_score(1.0, 2.0, 2.0)
+
+
+def test_iqm_ci_is_a_stratified_bootstrap():
+    from ieds_gym.evaluation.stats import iqm_ci
+
+    rng = np.random.default_rng(3)
+    groups = [rng.normal(0.0, 1.0, 10), rng.normal(100.0, 1.0, 10)]
+    p, lo, hi = iqm_ci(groups)
+    assert p == pytest.approx(iqm(np.concatenate(groups)))
+    assert lo <= p <= hi and iqm_ci(groups) == (p, lo, hi)
+    # pooled resampling mixes the entries' scales (a resample may hold 14 of one entry); the
+    # stratified one keeps 10 + 10, so its interval is much narrower
+    _, plo, phi = mean_ci(np.concatenate(groups), statistic="iqm")
+    assert hi - lo < 0.5 * (phi - plo)
+    # one stratum: the percentile bootstrap of the IQM, as scipy computes it
+    _, slo, shi = mean_ci(groups[0], statistic="iqm")
+    _, olo, ohi = iqm_ci(groups[:1])
+    assert ohi - olo == pytest.approx(shi - slo, rel=0.3)
+    assert iqm_ci([[1.0, 1.0], [2.0]]) == (pytest.approx(4 / 3), pytest.approx(4 / 3),
+                                           pytest.approx(4 / 3))
+    with pytest.raises(ValueError, match="empty"):
+        iqm_ci([[], []])

@@ -7,12 +7,14 @@ import json
 import numpy as np
 import pytest
 
+from ieds_gym.analysis.simulate import run_with_policy
 from ieds_gym.cli import main, user_policy
 from ieds_gym.evaluation.evaluator import (
     PolicyError,
     PolicySpec,
     ZeroPolicy,
     evaluate_entry,
+    leaderboard_row,
 )
 from ieds_gym.evaluation.report import run_leaderboard
 from ieds_gym.evaluation.suite import (
@@ -24,7 +26,7 @@ from ieds_gym.evaluation.suite import (
     default_suite,
     get_entries,
 )
-from ieds_gym.tasks.scenarios import condition1, condition2
+from ieds_gym.tasks.scenarios import Randomization, condition1, condition2
 
 
 class PFeedback:
@@ -124,3 +126,18 @@ def test_transient_entry_measures_the_harmonic_part():
     r = evaluate_entry(PolicySpec("none", ZeroPolicy), TINY_SHOCK, [1])[0]
     assert 1.5 < r["Te_pp"] < 8.0  # the raw p-p through the shock exceeds 14 N·m
     assert r["Te_mean"] > 11.0  # the shock raises the mean torque inside the window (10 N·m)
+
+
+def test_a_readme_figure_equals_the_leaderboard_cell_of_the_same_run():
+    """The simulate / ablation path and the leaderboard read one summary
+    (metrics.summarise): on the same run and window their numbers are equal, bit for bit."""
+    sc = condition1(duration=0.45)
+    entry = SuiteEntry("c1_short", sc, Randomization(ranges={}), episode_duration=0.25,
+                       metric_start=0.05)
+    row = evaluate_entry(PolicySpec("p", PFeedback), entry, [0])[0]
+    r, _ = run_with_policy(sc, PFeedback(), window=entry.window)
+    s = r.summary
+    assert row["Te_pp"] == s["Te_pp"] and row["comp_rms"] == s["comp_rms_V"] > 0
+    assert row["Te_line_6f_s"] == s["lines"]["6f_s"]["amplitude"]
+    assert row["Fb2z_ac_rms"] == s["F_bearing"]["shaft2_z"]["ac_rms"]
+    assert {k: row[k] for k in leaderboard_row(s)} == leaderboard_row(s)

@@ -117,38 +117,19 @@ class TestStatistics:
         with pytest.raises(ValueError, match="axis"):
             m.mean_pp_acrms(np.zeros((3, 2)), axis=2)
 
-    def test_force_stats(self) -> None:
-        F = 1000.0 + 50.0 * np.cos(TWO_PI * np.arange(300) / 60)
-        stats = m.force_stats(F)
-        assert set(stats) == {"mean", "pp", "ac_rms"}
-        assert stats["mean"] == pytest.approx(1000.0, abs=1e-9)
-        assert stats["pp"] == pytest.approx(100.0, abs=1e-9)
-        assert stats["ac_rms"] == pytest.approx(50.0 / math.sqrt(2.0), rel=1e-12)
-        with pytest.raises(ValueError, match="F must be 1-D"):
-            m.force_stats(np.zeros((4, 2)))
-        with pytest.raises(ValueError, match="F must be finite"):
-            m.force_stats(np.array([1.0, np.nan]))
-
     def test_rmse(self) -> None:
         assert m.rmse([1.0, 2.0, 3.0], [1.0, 2.0, 5.0]) == pytest.approx(math.sqrt(4.0 / 3.0))
         a = np.array([[0.0, 0.0], [0.0, 0.0]])
         b = np.array([[1.0, 3.0], [1.0, 3.0]])
         assert m.rmse(a, b) == pytest.approx(math.sqrt(5.0))
-        np.testing.assert_allclose(m.rmse_per_channel(a, b), [1.0, 3.0])
-        np.testing.assert_allclose(m.rmse_per_channel(a, b, axis=1), [math.sqrt(5.0)] * 2)
-        assert float(m.rmse_per_channel([0.0, 0.0], [3.0, 4.0])) == pytest.approx(math.sqrt(12.5))
 
     def test_rmse_errors(self) -> None:
         with pytest.raises(ValueError, match=r"\(3,\).*\(2,\)"):
             m.rmse(np.zeros(3), np.zeros(2))
-        with pytest.raises(ValueError, match=r"\(4, 2\).*\(4,\)"):
-            m.rmse_per_channel(np.zeros((4, 2)), np.zeros(4))
         with pytest.raises(ValueError, match="non-empty"):
             m.rmse(np.array([]), np.array([]))
         with pytest.raises(ValueError, match="b must be finite"):
             m.rmse(np.zeros(2), np.array([0.0, np.nan]))
-        with pytest.raises(ValueError, match="axis"):
-            m.rmse_per_channel(np.zeros((4, 2)), np.zeros((4, 2)), axis=2)
 
     def test_reduction_pct(self) -> None:
         assert m.reduction_pct(10.0, 4.0) == pytest.approx(60.0)
@@ -279,38 +260,6 @@ class TestSpectrum:
 
 
 class TestRipple:
-    def test_ripple_summary(self) -> None:
-        freqs = m.characteristic_frequencies(1000.0, 4, 19, 45, 26)
-        f_e = freqs["f_s"]
-        dt = 1e-5
-        t = _time(10_000, dt)  # 0.1 s
-        t_start = 0.0201
-        te = (
-            120.0
-            + 4.0 * np.sin(TWO_PI * freqs["6f_s"] * t + 0.3)
-            + 1.0 * np.sin(TWO_PI * freqs["12f_s"] * t)
-        )
-        te = np.where(t < 0.02, 1e4, te)  # start-up transient, must be excluded
-        out = m.ripple_summary(t, te, f_e, lines={"6f_s": 400.0, "12f_s": 800.0}, t_start=t_start)
-        # 79.9 ms after t_start: 5 whole periods of 15 ms.
-        assert out["n_periods"] == 5
-        assert out["window_s"] == pytest.approx(0.075)
-        assert out["Te_mean"] == pytest.approx(120.0, abs=1e-9)
-        assert out["Te_ac_rms"] == pytest.approx(math.sqrt((16.0 + 1.0) / 2.0), rel=1e-9)
-        assert 8.0 < out["Te_pp"] < 10.0
-        assert out["lines"]["6f_s"]["amplitude"] == pytest.approx(4.0, rel=1e-9)
-        assert out["lines"]["12f_s"]["amplitude"] == pytest.approx(1.0, rel=1e-9)
-        assert m.ripple_summary(t[2100:], te[2100:], f_e)["lines"] == {}
-
-    def test_ripple_summary_errors(self) -> None:
-        t = _time(1000, 1e-4)
-        with pytest.raises(ValueError, match="Te must have the same length"):
-            m.ripple_summary(t, np.zeros(999), 66.0)
-        with pytest.raises(ValueError, match="f_e"):
-            m.ripple_summary(t, np.zeros(1000), 0.0)
-        with pytest.raises(ValueError, match="less than one period"):
-            m.ripple_summary(t, np.zeros(1000), 66.0, t_start=0.095)
-
     def test_table8_frequencies(self) -> None:
         f = m.characteristic_frequencies(1000.0, 4, 19, 45, 26)
         assert list(f) == ["f_s", "6f_s", "12f_s", "f_m1", "2f_m1", "f_m2", "2f_m2", "3f_m2"]
@@ -341,3 +290,91 @@ class TestRipple:
     def test_characteristic_frequencies_errors(self, args: tuple, name: str) -> None:
         with pytest.raises(ValueError, match=name):
             m.characteristic_frequencies(*args)
+
+
+# --------------------------------------------------------------- the one summary
+
+
+def _records(n: int = 6000, dt: float = 1e-4, t0: float = 0.2) -> np.ndarray:
+    """Synthetic records: Te = 10 + 0.8 sin(2 pi f_s t) + 0.3 cos(2 pi 6 f_s t) at
+    Condition 1 (f_s = 200/3 Hz), a 5 N sinusoid on the shaft-2 z bearing force, 1 V and 2 V
+    of compensation."""
+    from ieds_gym.physics import layout as L
+
+    t = t0 + np.arange(n) * dt
+    f = 4 * 1000.0 / 60.0
+    rec = np.zeros((n, L.N_REC))
+    rec[:, L.R_T] = t
+    rec[:, L.R_TE] = 10.0 + 0.8 * np.sin(2 * np.pi * f * t) + 0.3 * np.cos(2 * np.pi * 6 * f * t)
+    rec[:, L.R_FB0 + 5] = 100.0 + 5.0 * np.sin(2 * np.pi * 3 * f * t)
+    rec[:, L.R_SPEED] = 1000.0 * np.pi / 30.0
+    rec[:, L.R_COMP_D], rec[:, L.R_COMP_Q] = 1.0, 2.0
+    return rec
+
+
+def test_summarise_reads_closed_forms():
+    from ieds_gym.tasks.scenarios import condition1
+
+    s = m.summarise(_records(), condition1(), m.Window(0.3))
+    assert s["window_s"][0] == pytest.approx(0.3) and s["n_electrical_periods"] == 33
+    assert s["Te_mean"] == pytest.approx(10.0, abs=1e-9)
+    assert s["Te_mean_error"] == pytest.approx(0.0, abs=1e-9)
+    assert s["lines"]["f_s"]["amplitude"] == pytest.approx(0.8, rel=1e-9)
+    assert s["lines"]["6f_s"]["amplitude"] == pytest.approx(0.3, rel=1e-9)
+    assert s["lines"]["12f_s"]["amplitude"] < 1e-9
+    assert s["Te_ac_rms"] == pytest.approx(math.sqrt((0.8 ** 2 + 0.3 ** 2) / 2), rel=1e-9)
+    assert s["F_bearing"]["shaft2_z"]["ac_rms"] == pytest.approx(5 / math.sqrt(2), rel=1e-9)
+    assert s["F_bearing"]["shaft2_z"]["mean"] == pytest.approx(100.0)
+    assert s["comp_rms_V"] == pytest.approx(math.sqrt(5.0))
+    assert s["speed_dip_rpm"] == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ValueError, match="records must have 32 columns"):
+        m.summarise(np.zeros((10, 3)), condition1(), m.Window(0.3))
+
+
+def test_summarise_highpass_keeps_the_lines_and_drops_a_load_step():
+    """The harmonic part (Butterworth at f_s / 2, zero phase) of a torque with a smooth
+    20 N·m load bump (0.2 s raised cosine, as the speed loop shapes Condition 2's shock): the
+    bump no longer sets the p-p, a line at f_s keeps 1 / (1 + 2^-4) of its power gain (the
+    forward-backward filter), the mean stays raw."""
+    from ieds_gym.physics import layout as L
+    from ieds_gym.tasks.scenarios import condition2
+
+    rec = _records(n=8000)
+    t = rec[:, L.R_T]
+    bump = (t >= 0.5) & (t < 0.7)
+    rec[bump, L.R_TE] += 10.0 * (1.0 - np.cos(2 * np.pi * (t[bump] - 0.5) / 0.2))
+    raw = m.summarise(rec, condition2(), m.Window(0.5, 0.8))
+    hp = m.summarise(rec, condition2(), m.Window(0.5, 0.8, highpass=True))
+    assert raw["Te_pp"] > 20.0 and hp["Te_pp"] < 4.0
+    assert hp["Te_mean"] == raw["Te_mean"]
+    assert hp["lines"]["6f_s"]["amplitude"] == pytest.approx(0.3, rel=0.01)
+    assert "i_q_overshoot" in hp and "i_q_overshoot" not in raw
+    x = np.sin(2 * np.pi * 66.67 * np.arange(20000) * 1e-4)
+    gain = np.std(m.harmonic_part(x, 66.67, 1e4)[5000:-5000]) / np.std(x[5000:-5000])
+    assert gain == pytest.approx(1.0 / (1.0 + 2.0 ** -4), rel=2e-3)
+
+
+def test_peak_frequencies_are_off_grid_from_one_fft(monkeypatch):
+    """The peaks of several lines, off every grid, to 2 mHz, from one FFT (O(N log N)); the
+    old 0.05 Hz grid scan took one full DFT per grid point (960 at 800 Hz)."""
+    t = np.arange(12900) * 1e-4
+    f1, f6 = 66.6789, 400.0213
+    x = np.sin(2 * np.pi * f1 * t) + 0.3 * np.sin(2 * np.pi * f6 * t + 1.0)
+    calls = []
+    rfft = np.fft.rfft
+    monkeypatch.setattr(np.fft, "rfft", lambda *a, **k: calls.append(1) or rfft(*a, **k))
+    peaks = m.peak_frequencies(t, x, {"f_s": 66.67, "6f_s": 400.0})
+    assert peaks["f_s"] == pytest.approx(f1, abs=2e-3)
+    assert peaks["6f_s"] == pytest.approx(f6, abs=2e-3)
+    assert len(calls) == 1
+    assert m.peak_frequency(t, x, 66.67) == peaks["f_s"]
+    with pytest.raises(ValueError, match="rel must lie in"):
+        m.peak_frequency(t, x, 66.67, rel=1.5)
+
+
+def test_hann_window_is_scipys_periodic_hann():
+    from scipy.signal import get_window
+
+    np.testing.assert_array_equal(m._window_weights("hann", 150), get_window("hann", 150))
+    w = m._window_weights("hann", 8)
+    assert w[0] == 0.0 and w[4] == pytest.approx(1.0)  # periodic: no second zero at the end

@@ -20,7 +20,8 @@ from ieds_gym.physics.motor import clarke, inv_clarke, inv_park, park, torque
 from ieds_gym.physics.params import IEDSParams, ParameterError, paper_preset
 from ieds_gym.physics.simulator import Simulator
 from ieds_gym.tasks.scenarios import condition1, condition2
-from ieds_gym.analysis.simulate import peak_frequency, run_scenario
+from ieds_gym.analysis.metrics import peak_frequency
+from ieds_gym.analysis.simulate import run_scenario
 
 FIG = json.loads((Path(__file__).resolve().parents[2] / "shared" / "paper" /
                   "paper_figures.json").read_text()) if (
@@ -321,7 +322,7 @@ def test_equilibrium_start_settles_within_0p2s(cond1):
     """Te ripple (p-p and AC RMS over equal whole-period windows) 0.2 s after the start is
     within 1 % of its settled value late in the run."""
     sig = cond1.signals
-    early = metrics.ripple_summary(sig["t"], sig["Te"], 1000 * 4 / 60, t_start=0.2)
+    early = metrics.summarise(cond1.records, cond1.scenario, metrics.Window(0.2))
     t, te = sig["t"], sig["Te"]
     n = 30  # electrical periods in each window
     w = int(round(n * 0.015 / 1e-4))

@@ -1,15 +1,22 @@
-"""Signal metrics for the IEDS benchmark (pure numpy, SI units).
+"""Signal metrics for the IEDS benchmark (numpy and scipy, SI units), and the one summary.
 
 Every function here takes physical signals (seconds, newton-metres, newtons, ...) and
-returns physical quantities in the same units. Nothing depends on the rest of the package.
+returns physical quantities in the same units. :func:`summarise` is the one summary of a
+run's records (``layout.R_*`` columns) that every table of the project reads: the leaderboard
+cells, the ``simulate`` summary, the baseline ablation and tuning, the agent benchmarks; a
+figure and a leaderboard cell computed on the same records and window are the same number.
 
-Measurement hygiene (MODEL_NOTES.md, section 3):
+Measurement hygiene:
 
 * Means, peak-to-peak and AC RMS are taken over a whole number of electrical periods
   (15 ms at 1000 rpm); use :func:`whole_period_window` to pick the samples.
 * Peak-to-peak values are only comparable over equal window lengths.
 * Line amplitudes are read with a windowed DFT evaluated at the exact line frequency
-  (:func:`line_amplitude`), not by picking the nearest FFT bin.
+  (:func:`line_amplitude`), not by picking the nearest FFT bin; the window is
+  ``scipy.signal.get_window``'s periodic Hann.
+* Transients (Condition 2's load shock) are measured on their harmonic part: one zero-phase
+  Butterworth high-pass at half the electrical frequency (:func:`harmonic_part`).
+* Every analysis costs at most O(N log N) in the record length N.
 
 All functions validate their inputs and raise :class:`ValueError` with a message that names
 the argument, the offending value and the allowed range; none returns NaN silently.
@@ -19,24 +26,35 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy import fft, signal
+
+from ..physics import layout as L
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..tasks.scenarios import Scenario
 
 __all__ = [
+    "HIGHPASS_ORDER",
     "WINDOWS",
+    "Window",
     "characteristic_frequencies",
-    "force_stats",
+    "harmonic_part",
     "line_amplitude",
     "line_amplitudes",
     "line_phasor",
     "mean_pp_acrms",
+    "peak_frequencies",
+    "peak_frequency",
     "reduction_pct",
-    "ripple_summary",
     "rmse",
-    "rmse_per_channel",
+    "scenario_lines",
     "spectrum",
+    "summarise",
     "whole_period_window",
 ]
 
@@ -133,8 +151,9 @@ def _signal_like_t(x: npt.ArrayLike, t: np.ndarray, name: str = "x") -> np.ndarr
 def _window_weights(window: str, n: int) -> np.ndarray:
     """Returns the window weights for ``n`` samples (periodic Hann or rectangular)."""
     if window == "hann":
-        # Periodic Hann: exact zero leakage between lines whose periods fit the window.
-        return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n)
+        # Periodic Hann (scipy's default, fftbins=True): exact zero leakage between lines
+        # whose periods fit the window.
+        return signal.get_window("hann", n)
     if window == "rect":
         return np.ones(n)
     raise ValueError(f"window must be one of {list(WINDOWS)}; got {window!r}")
@@ -242,29 +261,17 @@ def mean_pp_acrms(
         raise ValueError(
             f"axis must lie in [{-arr.ndim}, {arr.ndim - 1}] for x of shape {arr.shape}; got {axis}"
         )
+    return _mean_pp_acrms(arr, axis)
+
+
+def _mean_pp_acrms(arr: np.ndarray, axis: int = -1) -> tuple[Any, Any, Any]:
+    """Core of :func:`mean_pp_acrms` on a validated array."""
     mean = np.mean(arr, axis=axis)
     pp = np.ptp(arr, axis=axis)
     ac_rms = np.sqrt(np.mean((arr - np.expand_dims(mean, axis)) ** 2, axis=axis))
     if np.ndim(mean) == 0:
         return float(mean), float(pp), float(ac_rms)
     return mean, pp, ac_rms
-
-
-def force_stats(F: npt.ArrayLike) -> dict[str, float]:
-    """Mean, peak-to-peak and AC RMS of a 1-D force signal.
-
-    Args:
-        F: Force samples, shape ``(N,)``, N (pass a whole-period window).
-
-    Returns:
-        ``{"mean": ..., "pp": ..., "ac_rms": ...}`` in N.
-
-    Raises:
-        ValueError: If ``F`` is not 1-D, empty or non-finite.
-    """
-    arr = _as_finite_array(F, "F", ndim=1)
-    mean, pp, ac_rms = mean_pp_acrms(arr)
-    return {"mean": float(mean), "pp": float(pp), "ac_rms": float(ac_rms)}
 
 
 def rmse(a: npt.ArrayLike, b: npt.ArrayLike) -> float:
@@ -282,30 +289,6 @@ def rmse(a: npt.ArrayLike, b: npt.ArrayLike) -> float:
     """
     a_arr, b_arr = _matched_pair(a, b)
     return float(np.sqrt(np.mean((a_arr - b_arr) ** 2)))
-
-
-def rmse_per_channel(a: npt.ArrayLike, b: npt.ArrayLike, axis: int = 0) -> np.ndarray:
-    """Root-mean-square of ``a - b`` along ``axis``, one value per remaining channel.
-
-    Args:
-        a: Array, e.g. shape ``(n, c)`` with time along ``axis``, any unit.
-        b: Array of the same shape and unit as ``a``.
-        axis: Axis to reduce (the sample axis).
-
-    Returns:
-        Array of ``a``'s shape with ``axis`` removed (0-d for 1-D inputs), same unit.
-
-    Raises:
-        ValueError: If the shapes differ, either array is empty or non-finite, or ``axis`` is
-            out of range.
-    """
-    a_arr, b_arr = _matched_pair(a, b)
-    if a_arr.ndim == 0 or not -a_arr.ndim <= axis < a_arr.ndim:
-        raise ValueError(
-            f"axis must lie in [{-a_arr.ndim}, {a_arr.ndim - 1}] for arrays of shape "
-            f"{a_arr.shape}; got {axis}"
-        )
-    return np.sqrt(np.mean((a_arr - b_arr) ** 2, axis=axis))
 
 
 def _matched_pair(a: npt.ArrayLike, b: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -389,10 +372,11 @@ def line_phasor(
 
 
 def _line_amplitude_checked(
-    t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray, freq_hz: float, name: str
+    t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray, freq_hz: float, name: str,
+    phases: dict[float, np.ndarray] | None = None,
 ) -> float:
     """Core of :func:`line_amplitude` on already validated arrays."""
-    acc = _windowed_dft(t, dt, x, w, freq_hz, name)
+    acc = _windowed_dft(t, dt, x, w, freq_hz, name, phases)
     return float(2.0 * np.abs(acc) / np.sum(w))
 
 
@@ -404,9 +388,11 @@ def _line_phasor_checked(
 
 
 def _windowed_dft(
-    t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray, freq_hz: float, name: str
+    t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray, freq_hz: float, name: str,
+    phases: dict[float, np.ndarray] | None = None,
 ) -> complex:
-    """``sum(w * (x - mean(x)) * exp(-2j*pi*f*(t - t[0])))`` at an allowed frequency."""
+    """``sum(w * (x - mean(x)) * exp(-2j*pi*f*(t - t[0])))`` at an allowed frequency;
+    ``phases`` caches the complex exponentials of one time vector by frequency."""
     f = _as_finite_float(freq_hz, name)
     duration = t.size * dt
     f_min = 1.0 / duration
@@ -416,7 +402,11 @@ def _windowed_dft(
             f"{name} must lie in [1/(N dt), 1/(2 dt)] = [{f_min:.6g}, {f_max:.6g}] Hz "
             f"(>= one period in the {duration:.6g} s record, <= Nyquist); got {f}"
         )
-    phase = np.exp(-2j * np.pi * f * (t - t[0]))
+    phase = None if phases is None else phases.get(f)
+    if phase is None:
+        phase = np.exp(-2j * np.pi * f * (t - t[0]))
+        if phases is not None:
+            phases[f] = phase
     return complex(np.sum(w * (x - np.mean(x)) * phase))
 
 
@@ -447,11 +437,17 @@ def line_amplitudes(
         )
     t_arr, dt = _uniform_time(t)
     x_arr = _signal_like_t(x, t_arr)
-    w = _window_weights(window, t_arr.size)
+    return _line_amplitudes(t_arr, dt, x_arr, _window_weights(window, t_arr.size), freqs)
+
+
+def _line_amplitudes(t: np.ndarray, dt: float, x: np.ndarray, w: np.ndarray,
+                     freqs: Mapping[str, float], phases: dict[float, np.ndarray] | None = None,
+                     ) -> dict[str, dict[str, float]]:
+    """Core of :func:`line_amplitudes` on validated arrays and window weights."""
     out: dict[str, dict[str, float]] = {}
     for name, f in freqs.items():
         f_val = _as_finite_float(f, f"freqs[{name!r}]")
-        amp = _line_amplitude_checked(t_arr, dt, x_arr, w, f_val, f"freqs[{name!r}]")
+        amp = _line_amplitude_checked(t, dt, x, w, f_val, f"freqs[{name!r}]", phases)
         out[name] = {"freq_hz": f_val, "amplitude": amp}
     return out
 
@@ -487,53 +483,6 @@ def spectrum(
     if n % 2 == 0:
         amp[-1] /= 2.0  # Nyquist bin has no negative-frequency twin
     return np.fft.rfftfreq(n, dt), amp
-
-
-# ------------------------------------------------------------------------ torque ripple
-
-
-def ripple_summary(
-    t: npt.ArrayLike,
-    Te: npt.ArrayLike,
-    f_e: float,
-    lines: Mapping[str, float] | None = None,
-    t_start: float | None = None,
-) -> dict[str, Any]:
-    """Torque-ripple summary over the whole electrical periods starting at ``t_start``.
-
-    Args:
-        t: Sample times, shape ``(N,)``, s, uniformly spaced.
-        Te: Electromagnetic torque, shape ``(N,)``, N*m.
-        f_e: Electrical frequency (``f_s``), Hz, > 0.
-        lines: Optional mapping line name -> frequency (Hz) to read with
-            :func:`line_amplitudes` (Hann window) inside the same window.
-        t_start: Window start, s (default ``t[0]``), e.g. after the start-up transient.
-
-    Returns:
-        ``{"Te_mean", "Te_pp", "Te_ac_rms"}`` (N*m, floats), ``"lines"`` (the
-        :func:`line_amplitudes` dict, empty if ``lines`` is None) and the window used:
-        ``"window_s"`` (duration, s) and ``"n_periods"`` (whole electrical periods).
-
-    Raises:
-        ValueError: On bad input, see :func:`whole_period_window` and
-            :func:`line_amplitude`.
-    """
-    t_arr, dt = _uniform_time(t)
-    te_arr = _signal_like_t(Te, t_arr, "Te")
-    f_e = _positive_float(f_e, "f_e")
-    sl = whole_period_window(t_arr, f_e, t_start=t_start)
-    t_w, te_w = t_arr[sl], te_arr[sl]
-    mean, pp, ac_rms = mean_pp_acrms(te_w)
-    window_s = te_w.size * dt
-    line_dict = {} if lines is None else line_amplitudes(t_w, te_w, lines)
-    return {
-        "Te_mean": float(mean),
-        "Te_pp": float(pp),
-        "Te_ac_rms": float(ac_rms),
-        "lines": line_dict,
-        "window_s": window_s,
-        "n_periods": int(round(window_s * f_e)),
-    }
 
 
 def characteristic_frequencies(
@@ -577,3 +526,219 @@ def characteristic_frequencies(
         "2f_m2": 2.0 * f_m2,
         "3f_m2": 3.0 * f_m2,
     }
+
+
+#: Coarsest FFT bin of :func:`peak_frequencies` (zero padding below it), Hz.
+PEAK_BIN_HZ = 0.1
+
+
+def peak_frequencies(t: npt.ArrayLike, x: npt.ArrayLike, centres: Mapping[str, float],
+                     rel: float = 0.03) -> dict[str, float]:
+    """Frequency of the largest line of ``x`` within ``f0 (1 +- rel)`` of each centre, Hz.
+
+    O(N log N) for all centres together: one Hann-windowed FFT, zero-padded to bins of at most
+    :data:`PEAK_BIN_HZ`, its largest bin inside each band, refined by a parabola through the
+    log amplitudes of that bin and its neighbours (the Hann main lobe is close to a Gaussian
+    there; the error is below 1 % of a bin, 1 mHz).
+
+    Args:
+        t: Sample times, shape ``(N,)``, s, uniformly spaced.
+        x: Signal, shape ``(N,)``, any unit.
+        centres: Mapping name -> centre frequency f0, Hz, > 0; each band must hold an FFT bin
+            below Nyquist.
+        rel: Half-width of the bands relative to their centre, in (0, 1).
+
+    Raises:
+        ValueError: On bad input or a band without a bin.
+    """
+    t_arr, dt = _uniform_time(t)
+    x_arr = _signal_like_t(x, t_arr)
+    rel = _as_finite_float(rel, "rel")
+    if not 0.0 < rel < 1.0:
+        raise ValueError(f"rel must lie in (0, 1); got {rel}")
+    n_fft = fft.next_fast_len(max(t_arr.size, int(math.ceil(1.0 / (PEAK_BIN_HZ * dt)))))
+    amp = np.abs(np.fft.rfft(_window_weights("hann", t_arr.size) * (x_arr - np.mean(x_arr)),
+                             n_fft))
+    df = 1.0 / (n_fft * dt)
+    out = {}
+    for name, f0 in centres.items():
+        f0 = _positive_float(f0, f"centres[{name!r}]")
+        lo = max(1, int(math.ceil(f0 * (1.0 - rel) / df)))
+        hi = min(amp.size - 2, int(math.floor(f0 * (1.0 + rel) / df)))
+        if hi < lo:
+            raise ValueError(f"the band {f0} Hz (1 +- {rel}) holds no FFT bin below Nyquist "
+                             f"(record {t_arr.size * dt:.6g} s, Nyquist {0.5 / dt:.6g} Hz)")
+        k = lo + int(np.argmax(amp[lo:hi + 1]))
+        a, b, c = np.log(np.maximum(amp[k - 1:k + 2], np.finfo(float).tiny))
+        den = a - 2.0 * b + c
+        shift = 0.5 * (a - c) / den if den < 0.0 else 0.0
+        out[name] = float((k + shift) * df)
+    return out
+
+
+def peak_frequency(t: npt.ArrayLike, x: npt.ArrayLike, f0: float, rel: float = 0.03) -> float:
+    """Frequency of the largest line of ``x`` within ``f0 (1 +- rel)``, Hz; see
+    :func:`peak_frequencies`."""
+    return peak_frequencies(t, x, {"f0": f0}, rel)["f0"]
+
+
+# --------------------------------------------------------------------------- summary
+
+
+def scenario_lines(scenario: Scenario) -> dict[str, float]:
+    """:func:`characteristic_frequencies` of a scenario's drive at its speed, Hz."""
+    p = scenario.params()
+    return characteristic_frequencies(scenario.speed_rpm, p.motor.pole_pairs, p.stage1.z_p,
+                                      p.stage1.z_g, p.stage2.z_p)
+
+
+#: Order of the Butterworth high-pass of :func:`harmonic_part` (applied forward and backward).
+HIGHPASS_ORDER = 2
+
+
+def harmonic_part(x: npt.ArrayLike, f_e: float, fs: float, axis: int = 0) -> np.ndarray:
+    """Harmonic part of ``x``: zero-phase Butterworth high-pass at ``f_e / 2``.
+
+    ``scipy.signal.sosfiltfilt`` of a :data:`HIGHPASS_ORDER`-order Butterworth: keeps the
+    electrical lines (f_s and up, 6 % off the f_s amplitude) and removes a load change and the
+    slow drivetrain modes, without a phase shift.
+
+    Args:
+        x: Signal(s), time along ``axis``, any unit.
+        f_e: Electrical frequency, Hz, > 0.
+        fs: Sample rate, Hz, > f_e.
+        axis: Time axis.
+    """
+    f_e = _positive_float(f_e, "f_e")
+    fs = _positive_float(fs, "fs")
+    if not f_e < fs:
+        raise ValueError(f"f_e must be below the sample rate fs = {fs} Hz; got {f_e}")
+    sos = signal.butter(HIGHPASS_ORDER, 0.5 * f_e, btype="highpass", fs=fs, output="sos")
+    return signal.sosfiltfilt(sos, np.asarray(x, dtype=float), axis=axis)
+
+
+@dataclass(frozen=True)
+class Window:
+    """The part of a run that :func:`summarise` measures.
+
+    Attributes:
+        start: Window start, s of record time (= scenario time); the window holds the whole
+            electrical periods from the first sample at or after it.
+        end: Window end (exclusive), s; None: the end of the records.
+        highpass: Measure the harmonic part (:func:`harmonic_part`, over the whole record) of
+            the torque, the mesh and bearing forces and the currents; means stay raw. For
+            transients whose load change would otherwise dominate peak-to-peak values.
+    """
+
+    start: float
+    end: float | None = None
+    highpass: bool = False
+
+
+# (summary key, record column) of the scalar signals summarised with mean / p-p / AC RMS
+_STAT_COLS = (("F_mesh1", L.R_FM1), ("F_mesh2", L.R_FM2), ("i_d", L.R_ID), ("i_q", L.R_IQ))
+_HIGHPASS_COLS = (L.R_TE, L.R_FM1, L.R_FM2, *range(L.R_FB0, L.R_FB0 + 9), L.R_ID, L.R_IQ)
+_ACC_NAMES = ("m", "1", "2", "3", "4")
+_CURRENT_LINES = ("f_s", "6f_s", "12f_s")
+
+
+def summarise(records: npt.ArrayLike, scenario: Scenario, window: Window) -> dict[str, Any]:
+    """The summary of a run: every figure the project reports, from the records alone.
+
+    Args:
+        records: Per-period records, shape ``(N, layout.N_REC)`` (columns ``layout.R_*``, SI),
+            uniformly sampled in time.
+        scenario: The run's scenario: electrical frequency (pole pairs x speed), gear teeth
+            (the line frequencies), load torque and load steps.
+        window: What to measure (:class:`Window`).
+
+    Returns:
+        A dict (all floats unless noted; units of the signals):
+
+        * ``window_s`` ``[t0, t1]`` s, ``n_electrical_periods`` (int), ``highpass`` (bool);
+        * ``Te_mean`` (raw), ``Te_pp``, ``Te_ac_rms``, ``Te_mean_error`` (mean minus the
+          scenario's torque) N·m; ``lines`` ``{name: {"freq_hz", "amplitude"}}`` of Te at the
+          :func:`characteristic_frequencies`;
+        * ``F_mesh1_mean`` / ``_pp`` / ``_ac_rms``, the same for ``F_mesh2`` (N), ``i_d``,
+          ``i_q`` (A); ``i_d_lines``, ``i_q_lines`` (f_s, 6 f_s, 12 f_s); ``i_d_peak``
+          (max abs), ``i_q_peak`` (max) A, raw;
+        * ``F_bearing`` ``{"shaft{1,2,3}_{x,y,z}": {"mean", "pp", "ac_rms"}}`` N;
+        * ``acc_ac_rms`` ``{m, 1, 2, 3, 4}`` rad/s², ``speed_dip_rpm`` (reference minus the
+          lowest speed), ``contact_loss_substeps`` (int), ``comp_rms_V`` (RMS of the d-q
+          compensation voltage);
+        * with ``window.highpass``: ``i_d_harmonic_peak``, ``i_q_harmonic_peak`` (max abs of
+          the harmonic part) and, for a scenario with load steps, ``i_q_overshoot`` (``i_q_peak``
+          minus the mean i_q over the last half of the first load step).
+
+    Raises:
+        ValueError: Records not of shape (N, N_REC), non-finite or non-uniform, or a window
+            outside them (see :func:`whole_period_window`).
+    """
+    rec = _as_finite_array(records, "records", ndim=2)
+    if rec.shape[1] != L.N_REC:
+        raise ValueError(f"records must have {L.N_REC} columns (layout.R_*); got shape "
+                         f"{rec.shape}")
+    if not isinstance(window, Window):
+        raise ValueError(f"window must be a metrics.Window; got {type(window).__name__}")
+    lines = scenario_lines(scenario)
+    f_e = lines["f_s"]
+    t = rec[:, L.R_T]
+    sl = whole_period_window(t, f_e, t_start=window.start, t_end=window.end)
+    dt = float(t[1] - t[0])
+    # one signal per contiguous row (reductions over strided columns are several times slower)
+    raw = np.ascontiguousarray(rec[sl].T)
+    if window.highpass:
+        cols = list(_HIGHPASS_COLS)
+        w = raw.copy()
+        w[cols] = harmonic_part(rec[:, cols].T, f_e, 1.0 / dt, axis=1)[:, sl]
+    else:
+        w = raw
+    # the records are validated once above; the cores below skip the per-call checks
+    tw = raw[L.R_T]
+    hann = _window_weights("hann", tw.size)
+    phases: dict[float, np.ndarray] = {}  # the Te and current lines share frequencies
+    stats = _mean_pp_acrms
+
+    def amplitudes(x: np.ndarray, names) -> dict[str, dict[str, float]]:
+        return _line_amplitudes(tw, dt, x, hann, {n: lines[n] for n in names}, phases)
+
+    te_mean = float(np.mean(raw[L.R_TE]))
+    _, te_pp, te_ac = stats(w[L.R_TE])
+    out: dict[str, Any] = {
+        "window_s": [float(tw[0]), float(tw[-1] + dt)],
+        "n_electrical_periods": int(round(tw.size * dt * f_e)),
+        "highpass": bool(window.highpass),
+        "Te_mean": te_mean, "Te_pp": te_pp, "Te_ac_rms": te_ac,
+        "Te_mean_error": te_mean - scenario.torque_nm,
+        "lines": amplitudes(w[L.R_TE], lines),
+    }
+    for key, col in _STAT_COLS:
+        _, pp, ac = stats(w[col])
+        out[f"{key}_mean"], out[f"{key}_pp"], out[f"{key}_ac_rms"] = \
+            float(np.mean(raw[col])), pp, ac
+    for key, col in (("i_d", L.R_ID), ("i_q", L.R_IQ)):
+        out[f"{key}_lines"] = amplitudes(w[col], _CURRENT_LINES)
+    out["i_d_peak"] = float(np.max(np.abs(raw[L.R_ID])))
+    out["i_q_peak"] = float(np.max(raw[L.R_IQ]))
+    out["F_bearing"] = {}
+    for s in range(3):
+        for j, d in enumerate("xyz"):
+            col = L.R_FB0 + 3 * s + j
+            _, pp, ac = stats(w[col])
+            out["F_bearing"][f"shaft{s + 1}_{d}"] = {"mean": float(np.mean(raw[col])),
+                                                    "pp": pp, "ac_rms": ac}
+    out["acc_ac_rms"] = {n: float(np.std(raw[L.R_ACC0 + j])) for j, n in enumerate(_ACC_NAMES)}
+    out["speed_dip_rpm"] = float(scenario.speed_rpm - np.min(raw[L.R_SPEED]) * 30.0 / math.pi)
+    out["contact_loss_substeps"] = int(np.sum(raw[L.R_CONTACT_LOSS]))
+    out["comp_rms_V"] = float(np.sqrt(np.mean(raw[L.R_COMP_D] ** 2 + raw[L.R_COMP_Q] ** 2)))
+    if window.highpass:
+        out["i_d_harmonic_peak"] = float(np.max(np.abs(w[L.R_ID])))
+        out["i_q_harmonic_peak"] = float(np.max(np.abs(w[L.R_IQ])))
+        if scenario.load_steps:
+            step = scenario.load_steps[0]
+            tol = _COUNT_TOL * dt
+            m = (t >= step.t_start + 0.5 * step.duration - tol) & \
+                (t < step.t_start + step.duration - tol)
+            if np.any(m):
+                out["i_q_overshoot"] = out["i_q_peak"] - float(np.mean(rec[m, L.R_IQ]))
+    return out

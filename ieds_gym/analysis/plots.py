@@ -25,19 +25,45 @@ def _plt() -> Any:
 def _window(result: SimulationResult) -> slice:
     """The summary's metric window (whole electrical periods), else from the settle time."""
     sc = result.scenario
-    f_e = result.scenario.params().motor.pole_pairs * sc.speed_rpm / 60.0
-    t0 = result.summary.get("window_s", [sc.settle])[0]
-    return metrics.whole_period_window(result.signals["t"], f_e, t_start=t0)
+    t0, t1 = result.summary.get("window_s", [sc.settle, None])
+    return metrics.whole_period_window(result.signals["t"], metrics.scenario_lines(sc)["f_s"],
+                                       t_start=t0, t_end=t1)
+
+
+#: Most points a line of a figure draws: a figure of 900 px cannot show more, and a record of
+#: 12 s holds 120 000 samples (drawing them is most of the cost of a figure).
+MAX_POINTS = 2000
+
+
+def _envelope(x: np.ndarray, y: np.ndarray, peaks_only: bool = False
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """At most :data:`MAX_POINTS` points that draw like ``(x, y)``: the min and max of each of
+    ``MAX_POINTS / 2`` buckets (``peaks_only``: the max, at the bucket's peak, for spectra)."""
+    n_b = MAX_POINTS if peaks_only else MAX_POINTS // 2
+    if len(x) <= MAX_POINTS:
+        return x, y
+    k = len(x) // n_b
+    n = k * n_b
+    xb, yb = x[:n].reshape(n_b, k), y[:n].reshape(n_b, k)
+    rows = np.arange(n_b)
+    hi = np.argmax(yb, axis=1)
+    if peaks_only:
+        return xb[rows, hi], yb[rows, hi]
+    lo = np.argmin(yb, axis=1)
+    first = np.minimum(lo, hi)
+    last = np.maximum(lo, hi)
+    idx = np.stack([first, last], axis=1)  # in time order inside each bucket
+    return (np.take_along_axis(xb, idx, 1).ravel(), np.take_along_axis(yb, idx, 1).ravel())
 
 
 def _time_and_spectrum(ax_t, ax_f, t, ys, labels, unit, fmax=1000.0, t_span=0.1,
                        markers: dict[str, float] | None = None) -> None:
     m = t <= t[0] + t_span
     for y, lab in zip(ys, labels, strict=True):
-        ax_t.plot(t[m], y[m], lw=0.8, label=lab)
+        ax_t.plot(*_envelope(t[m], y[m]), lw=0.8, label=lab)
         f, a = metrics.spectrum(t, y)
         k = (f > 1.0) & (f <= fmax)
-        ax_f.plot(f[k], a[k], lw=0.8, label=lab)
+        ax_f.plot(*_envelope(f[k], a[k], peaks_only=True), lw=0.8, label=lab)
     ax_t.set_xlabel("t [s]")
     ax_t.set_ylabel(unit)
     ax_f.set_xlabel("f [Hz]")
@@ -60,8 +86,6 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
     With ``before`` (an uncompensated run), each panel overlays before and after, in the style
     of the paper's Fig. 20-25.
     """
-    from .simulate import characteristic_lines
-
     plt = _plt()
     sl = _window(result)
     sig = {k: v[sl] for k, v in result.signals.items()}
@@ -70,7 +94,7 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
         bsl = _window(before)
         bsig = {k: v[bsl] for k, v in before.signals.items()}
     t = sig["t"]
-    lines = characteristic_lines(result.scenario)
+    lines = metrics.scenario_lines(result.scenario)
     mk = {k: lines[k] for k in ("f_s", "6f_s", "12f_s", "f_m1", "f_m2")}
 
     def panel(fname, keys, unit, title, fmax=1000.0):
@@ -89,7 +113,9 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
             name = key if isinstance(key, str) else f"F_b{key[1] + 1}{'xyz'[key[2]]}"
             axes[row, 0].set_title(name, fontsize=9)
         fig.suptitle(f"{title} — {result.scenario.name}", fontsize=10)
-        fig.tight_layout()
+        # fixed margins: tight_layout would draw every figure twice
+        fig.subplots_adjust(left=0.09, right=0.98, bottom=0.5 / (2.6 * len(keys)),
+                            top=1.0 - 0.45 / (2.6 * len(keys)), wspace=0.25, hspace=0.55)
         fig.savefig(out / fname, dpi=90)
         plt.close(fig)
 
@@ -104,16 +130,17 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
     full = result.signals
     fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
     if before is not None:
-        axes[0].plot(before.signals["t"], before.signals["Te"], lw=0.5, label="without HCC")
-    axes[0].plot(full["t"], full["Te"], lw=0.5, label="with HCC" if before else "Te")
+        axes[0].plot(*_envelope(before.signals["t"], before.signals["Te"]), lw=0.5,
+                     label="without HCC")
+    axes[0].plot(*_envelope(full["t"], full["Te"]), lw=0.5,
+                 label="with HCC" if before else "Te")
     axes[0].set_ylabel("Te [N·m]")
     axes[0].legend(fontsize=7)
-    axes[1].plot(full["t"], full["acc_1"], lw=0.5)
+    axes[1].plot(*_envelope(full["t"], full["acc_1"]), lw=0.5)
     axes[1].set_ylabel("acc_1 [rad/s²]")
-    axes[2].plot(full["t"], full["speed_rpm"], lw=0.5)
+    axes[2].plot(*_envelope(full["t"], full["speed_rpm"]), lw=0.5)
     axes[2].set_ylabel("speed [rpm]")
     axes[2].set_xlabel("t [s]")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.98, hspace=0.15)
     fig.savefig(out / "overview.png", dpi=90)
     plt.close(fig)
-    _ = np  # numpy used by callers through metrics

@@ -83,54 +83,14 @@ def records_to_signals(rec: np.ndarray) -> dict[str, np.ndarray]:
     return {k: np.ascontiguousarray(v) for k, v in sig.items()}
 
 
-def characteristic_lines(scenario: Scenario) -> dict[str, float]:
+def summary_of(scenario: Scenario, rec: np.ndarray, window: metrics.Window) -> dict[str, Any]:
+    """:func:`metrics.summarise` of the records, plus the static mesh forces T / (R_b cos b_b)
+    that the printed comparison sets beside the measured means."""
+    out = metrics.summarise(rec, scenario, window)
     p = scenario.params()
-    return metrics.characteristic_frequencies(scenario.speed_rpm, p.motor.pole_pairs,
-                                              p.stage1.z_p, p.stage1.z_g, p.stage2.z_p)
-
-
-def peak_frequency(t: np.ndarray, x: np.ndarray, f0: float, rel: float = 0.03) -> float:
-    """Frequency (Hz) of the largest windowed-DFT line within +-rel of f0 (0.05 Hz grid)."""
-    fs = np.arange(f0 * (1 - rel), f0 * (1 + rel), 0.05)
-    amps = [metrics.line_amplitude(t, x, f) for f in fs]
-    return float(fs[int(np.argmax(amps))])
-
-
-def summarize(scenario: Scenario, sig: dict[str, np.ndarray],
-              t_start: float | None = None, t_end: float | None = None) -> dict[str, Any]:
-    """Metrics over whole electrical periods from ``t_start`` (default: the scenario's settle
-    time) to ``t_end``: torque mean / p-p / AC RMS and lines, mesh- and bearing-force stats."""
-    p = scenario.params()
-    f_e = p.motor.pole_pairs * scenario.speed_rpm / 60.0
-    t = sig["t"]
-    t0 = scenario.settle if t_start is None else t_start
-    sl = metrics.whole_period_window(t, f_e, t_start=t0, t_end=t_end)
-    tw = t[sl]
-    lines = characteristic_lines(scenario)
-    rip = metrics.ripple_summary(tw, sig["Te"][sl], f_e, lines)
-    out: dict[str, Any] = {
-        "Te_mean": rip["Te_mean"], "Te_pp": rip["Te_pp"], "Te_ac_rms": rip["Te_ac_rms"],
-        "lines": rip["lines"],
-        "window_s": [float(tw[0]), float(tw[-1] + (t[1] - t[0]))],
-        "n_electrical_periods": rip["n_periods"],
-    }
-    for k in ("F_mesh1", "F_mesh2"):
-        st = metrics.force_stats(sig[k][sl])
-        out[f"{k}_mean"], out[f"{k}_pp"], out[f"{k}_ac_rms"] = st["mean"], st["pp"], st["ac_rms"]
-    fb = sig["F_bearing"][sl]
-    out["F_bearing"] = {f"shaft{s + 1}_{d}": metrics.force_stats(fb[:, s, j])
-                        for s in range(3) for j, d in enumerate("xyz")}
-    for k in ("i_d", "i_q"):
-        out[f"{k}_lines"] = metrics.line_amplitudes(
-            tw, sig[k][sl], {n: lines[n] for n in ("f_s", "6f_s", "12f_s")})
-        out[f"{k}_mean"], out[f"{k}_pp"], out[f"{k}_ac_rms"] = metrics.mean_pp_acrms(sig[k][sl])
-    out["acc_ac_rms"] = {n: float(np.std(sig[f"acc_{n}"][sl])) for n in ("m", "1", "2", "3", "4")}
-    out["contact_loss_substeps"] = int(sig["contact_loss"].sum())
-    r1 = p.stage1.r_bp * math.cos(p.stage1.beta_b)
-    r2 = p.stage2.r_bp * math.cos(p.stage2.beta_b)
-    out["F_mesh1_static"] = scenario.torque_nm / r1
-    out["F_mesh2_static"] = scenario.torque_nm * p.stage1.ratio / r2
-    out["comp_rms_V"] = float(np.sqrt(np.mean(sig["comp_d"][sl] ** 2 + sig["comp_q"][sl] ** 2)))
+    out["F_mesh1_static"] = scenario.torque_nm / (p.stage1.r_bp * math.cos(p.stage1.beta_b))
+    out["F_mesh2_static"] = (scenario.torque_nm * p.stage1.ratio
+                             / (p.stage2.r_bp * math.cos(p.stage2.beta_b)))
     return out
 
 
@@ -171,7 +131,7 @@ def run_scenario(scenario: Scenario, dt: float = 10e-6, progress: bool = False,
     sig = records_to_signals(rec)
     summary: dict[str, Any] = {"status": L.STATUS_TEXT[status], "diverged": status != L.ST_OK}
     if status == L.ST_OK:
-        summary.update(summarize(scenario, sig))
+        summary.update(summary_of(scenario, rec, metrics.Window(scenario.settle)))
     summary.update(run_metadata(scenario, dt, wall))
     return SimulationResult(scenario, sig, summary, status, records=rec)
 
@@ -184,11 +144,11 @@ def metrics_start(scenario: Scenario) -> float:
 
 
 def _summarised(scenario: Scenario, rec: np.ndarray, status: int, dt: float, wall: float,
-                t_start: float, extra: dict[str, Any]) -> SimulationResult:
+                window: metrics.Window, extra: dict[str, Any]) -> SimulationResult:
     sig = records_to_signals(rec)
     summary: dict[str, Any] = {"status": L.STATUS_TEXT[status], "diverged": status != L.ST_OK}
     if status == L.ST_OK:
-        summary.update(summarize(scenario, sig, t_start=t_start))
+        summary.update(summary_of(scenario, rec, window))
     summary.update(run_metadata(scenario, dt, wall))
     summary.update(extra)
     return SimulationResult(scenario, sig, summary, status, records=rec)
@@ -196,7 +156,8 @@ def _summarised(scenario: Scenario, rec: np.ndarray, status: int, dt: float, wal
 
 def run_with_policies(scenario: Scenario, policies: Mapping[str, Any], *,
                       env_kwargs: Mapping[str, Any] | None = None, dt: float = 10e-6,
-                      seed: int = 0, progress: bool = False,
+                      seed: int = 0, window: metrics.Window | None = None,
+                      progress: bool = False,
                       ) -> tuple[dict[str, SimulationResult], SimulationResult]:
     """Run each policy closed loop on ``scenario`` (one rollout, a lane per policy).
 
@@ -206,24 +167,33 @@ def run_with_policies(scenario: Scenario, policies: Mapping[str, Any], *,
         policies: name -> policy with SB3's batched ``predict`` (may be empty: then only the
             uncompensated run).
         env_kwargs: env arguments the policies need (``action_mode``, ``action_period``,
-            ``max_voltage``, ...), the same for all of them.
+            ``max_voltage``, ...), the same for all of them; not the drive (scenario, params,
+            randomisation, dt).
         dt: integration step, s.
         seed: the env seed of every lane (the scenario's randomisation, if any).
+        window: what the summaries measure (default: whole electrical periods from
+            :func:`metrics_start` to the end).
         progress: show progress bars.
 
     Returns:
         ``({name: result with the policy}, result without compensation)``, all summarised over
-        the same window (from :func:`metrics_start`). A diverged policy's result holds its
+        the same window. A diverged policy's result holds its
         records up to the failure and its ``status``.
     """
     without = run_scenario(scenario, dt=dt, progress=progress)
     if without.status != L.ST_OK:
         raise DivergenceError(f"the uncompensated drive of {scenario.name!r} failed: "
                               f"{without.summary['status']}", without.records, without.status)
-    t0 = metrics_start(scenario)
-    without.summary.update(summarize(scenario, without.signals, t_start=t0))
+    window = window or metrics.Window(metrics_start(scenario))
+    without.summary.update(summary_of(scenario, without.records, window))
     ts = scenario.params().control.T_s
-    kw = {"scenario": scenario, "dt": dt, **(env_kwargs or {})}
+    kw = dict(env_kwargs or {})
+    drive = sorted({"scenario", "params", "domain_randomization", "dt"} & set(kw))
+    if drive:
+        raise ValueError(f"env_kwargs must not set {drive}: the drive is the scenario's own "
+                         "(the uncompensated run supplies the pre-roll rows); pass the "
+                         "scenario and dt as arguments")
+    kw.update(scenario=scenario, dt=dt)
     step = int(kw.get("action_period", 1)) * ts
     n_steps = int(math.floor((scenario.duration - scenario.settle) / step + 1e-6))
     kw["episode_duration"] = n_steps * step
@@ -237,20 +207,20 @@ def run_with_policies(scenario: Scenario, policies: Mapping[str, Any], *,
     out = {}
     for i, name in enumerate(names):
         rec = np.concatenate([without.records[:n_pre], run.records[i]])
-        out[name] = _summarised(scenario, rec, int(run.status[i]), dt, run.wall_s, t0,
+        out[name] = _summarised(scenario, rec, int(run.status[i]), dt, run.wall_s, window,
                                 {"controller": name, "seed": seed})
     return out, without
 
 
 def run_with_policy(scenario: Scenario, policy: Any, *, name: str | None = None,
                     env_kwargs: Mapping[str, Any] | None = None, dt: float = 10e-6,
-                    seed: int = 0, progress: bool = False,
-                    ) -> tuple[SimulationResult, SimulationResult]:
+                    seed: int = 0, window: metrics.Window | None = None,
+                    progress: bool = False) -> tuple[SimulationResult, SimulationResult]:
     """Run one policy closed loop on ``scenario``: ``(with, without)`` results, see
     :func:`run_with_policies`; ``name`` (default the class name) labels the summary."""
     name = name or getattr(policy, "name", None) or type(policy).__name__
     res, without = run_with_policies(scenario, {name: policy}, env_kwargs=env_kwargs, dt=dt,
-                                     seed=seed, progress=progress)
+                                     seed=seed, window=window, progress=progress)
     return res[name], without
 
 
@@ -278,12 +248,14 @@ def paper_comparison(result: SimulationResult) -> list[tuple[str, str, str]]:
             rows.append(("Te peak-to-peak [N·m]", "2.37", f"{s['Te_pp']:.3f}"))
         rows.append(("Te AC RMS [N·m]", "-", f"{s['Te_ac_rms']:.3f}"))
         t, te = result.signals["t"], result.signals["Te"]
-        sl = metrics.whole_period_window(t, characteristic_lines(result.scenario)["f_s"],
-                                         t_start=result.scenario.settle)
+        w0, w1 = s["window_s"]
+        sl = metrics.whole_period_window(t, metrics.scenario_lines(result.scenario)["f_s"],
+                                         t_start=w0, t_end=w1)
         theory = {"f_s": 66.67, "6f_s": 400, "12f_s": 800, "f_m1": 316.67}
+        peaks = metrics.peak_frequencies(t[sl], te[sl],
+                                         {n: s["lines"][n]["freq_hz"] for n in theory})
         for name, f_paper in theory.items():
-            f_ours = s["lines"][name]["freq_hz"]
-            f_peak = peak_frequency(t[sl], te[sl], f_ours)
+            f_peak = peaks[name]
             rows.append((f"Te line {name}: freq [Hz] / amplitude [N·m]", f"{f_paper}",
                          f"{f_peak:.2f} / {s['lines'][name]['amplitude']:.4f}"))
         rows.append(("mean mesh force stage 1 [N]", "1515.8*",
@@ -327,4 +299,4 @@ def save_run(result: SimulationResult, out_dir: str | Path, figures: bool = True
 
 __all__ = ["CONVERGENCE_S", "DivergenceError", "SimulationResult", "format_table",
            "metrics_start", "paper_comparison", "records_to_signals", "run_scenario",
-           "run_with_policies", "run_with_policy", "save_run", "summarize"]
+           "run_with_policies", "run_with_policy", "save_run", "summary_of"]

@@ -19,10 +19,11 @@ import numpy as np
 from ..analysis import metrics
 from ..envs.rollout import PolicyError, Rollout, ZeroPolicy, rollout
 from ..physics import layout as L
+from .stats import normalized_score
 from .suite import SuiteEntry
 
 __all__ = ["METRICS", "PolicyError", "PolicySpec", "ZeroPolicy", "add_paired_metrics",
-           "evaluate_entry", "lane_metrics", "run_entry"]
+           "evaluate_entry", "lane_metrics", "leaderboard_row", "run_entry"]
 
 #: Metrics per (policy, entry, seed); lower is better for all but ``Te_pp_reduction_pct``.
 METRICS: dict[str, str] = {
@@ -70,51 +71,23 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     return rollout(spec.make(), kwargs, seeds, name=spec.name)
 
 
-def lane_metrics(rec: np.ndarray, entry: SuiteEntry, pole_pairs: int = 4,
-                 max_voltage: float = 10.0) -> dict[str, float]:
-    """Physical metrics of one lane over whole electrical periods of the metric window."""
-    sc = entry.scenario
-    f_e = pole_pairs * sc.speed_rpm / 60.0
-    t = rec[:, L.R_T]
-    t0 = t[0] + entry.metric_start
-    t_end = None if entry.metric_end is None else t[0] + entry.metric_end
-    sl = metrics.whole_period_window(t, f_e, t_start=t0, t_end=t_end)
-    if entry.highpass:
-        te_mean_raw = float(np.mean(rec[sl, L.R_TE]))
-        rec = highpass(rec, f_e / 2.0, 1.0 / (t[1] - t[0]))
-    tw = t[sl]
-    te = rec[sl, L.R_TE]
-    mean, pp, ac = metrics.mean_pp_acrms(te)
-    if entry.highpass:
-        mean = te_mean_raw
-    lines = metrics.line_amplitudes(tw, te, {"f_s": f_e, "6f_s": 6 * f_e, "12f_s": 12 * f_e})
-    fb = rec[sl, L.R_FB0:L.R_FB0 + 9].reshape(-1, 3, 3)
-    out = {"Te_pp": pp, "Te_ac_rms": ac, "Te_mean": mean,
-           "Te_line_f_s": lines["f_s"]["amplitude"],
-           "Te_line_6f_s": lines["6f_s"]["amplitude"],
-           "Te_line_12f_s": lines["12f_s"]["amplitude"],
-           "Te_mean_error": mean - sc.torque_nm,
-           "comp_rms": float(np.sqrt(np.mean(rec[sl, L.R_COMP_D] ** 2
-                                             + rec[sl, L.R_COMP_Q] ** 2)))}
-    for s in range(3):
-        out[f"Fb{s + 1}z_ac_rms"] = float(np.std(fb[:, s, 2]))
-    out["F_mesh1_ac_rms"] = float(np.std(rec[sl, L.R_FM1]))
-    out["F_mesh2_ac_rms"] = float(np.std(rec[sl, L.R_FM2]))
-    return {k: float(v) for k, v in out.items()}
+def leaderboard_row(summary: dict[str, Any]) -> dict[str, float]:
+    """The leaderboard's per-lane metrics, read from a :func:`metrics.summarise` summary (the
+    one every other table reads too)."""
+    s = summary
+    row = {"Te_pp": s["Te_pp"], "Te_ac_rms": s["Te_ac_rms"], "Te_mean": s["Te_mean"],
+           "Te_mean_error": s["Te_mean_error"], "comp_rms": s["comp_rms_V"],
+           "F_mesh1_ac_rms": s["F_mesh1_ac_rms"], "F_mesh2_ac_rms": s["F_mesh2_ac_rms"]}
+    for k in ("f_s", "6f_s", "12f_s"):
+        row[f"Te_line_{k}"] = s["lines"][k]["amplitude"]
+    for j in (1, 2, 3):
+        row[f"Fb{j}z_ac_rms"] = s["F_bearing"][f"shaft{j}_z"]["ac_rms"]
+    return {k: float(v) for k, v in row.items()}
 
 
-HIGHPASS_COLUMNS = (L.R_TE, L.R_FM1, L.R_FM2, *range(L.R_FB0, L.R_FB0 + 9))
-
-
-def highpass(rec: np.ndarray, f_cut: float, fs: float) -> np.ndarray:
-    """Zero-phase 2nd-order Butterworth high-pass (scipy) of the torque and force columns."""
-    from scipy.signal import butter, sosfiltfilt
-
-    sos = butter(2, f_cut, btype="highpass", fs=fs, output="sos")
-    out = rec.copy()
-    cols = list(HIGHPASS_COLUMNS)
-    out[:, cols] = sosfiltfilt(sos, rec[:, cols], axis=0)
-    return out
+def lane_metrics(rec: np.ndarray, entry: SuiteEntry) -> dict[str, float]:
+    """Physical metrics of one lane over whole electrical periods of the entry's window."""
+    return leaderboard_row(metrics.summarise(rec, entry.scenario, entry.window))
 
 
 def evaluate_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
@@ -128,18 +101,17 @@ def evaluate_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     ``trace_name`` (for the spectra figure).
     """
     run = run_entry(spec, entry, seeds, env_id)
-    p = entry.scenario.params()
     if traces is not None and run.records and not run.diverged[0]:
         rec = run.records[0]
         t = rec[:, L.R_T]
-        f_e = p.motor.pole_pairs * entry.scenario.speed_rpm / 60.0
-        sl = metrics.whole_period_window(t, f_e, t_start=t[0] + entry.metric_start)
+        f_e = metrics.scenario_lines(entry.scenario)["f_s"]
+        sl = metrics.whole_period_window(t, f_e, t_start=entry.window.start)
         traces[trace_name or spec.name] = (t[sl], rec[sl, L.R_TE])
     out = []
     for seed, rec, dv, why in zip(seeds, run.records, run.diverged, run.reasons, strict=True):
         row: dict[str, Any] = {"seed": int(seed), "diverged": bool(dv), "reason": why}
         if not dv:
-            row.update(lane_metrics(rec, entry, p.motor.pole_pairs))
+            row.update(lane_metrics(rec, entry))
         out.append(row)
     return out
 
@@ -147,10 +119,11 @@ def evaluate_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
 def add_paired_metrics(rows: dict[str, list[dict[str, Any]]], none: str = "none",
                        reference: str = "qpmr_ffhc") -> None:
     """Add ``Te_pp_reduction_pct`` (vs no compensation, same seed) and ``score``
-    (0 = none, 1 = QPMR+FFHC, on Te p-p) to every row, in place."""
+    (:func:`~ieds_gym.evaluation.stats.normalized_score` on Te p-p: 0 = none, 1 = QPMR+FFHC)
+    to every row, in place."""
     base = {r["seed"]: r for r in rows.get(none, [])}
     ref = {r["seed"]: r for r in rows.get(reference, [])}
-    for name, rs in rows.items():
+    for rs in rows.values():
         for r in rs:
             b = base.get(r["seed"])
             if r["diverged"] or b is None or b["diverged"]:
@@ -158,10 +131,10 @@ def add_paired_metrics(rows: dict[str, list[dict[str, Any]]], none: str = "none"
             r["Te_pp_reduction_pct"] = metrics.reduction_pct(b["Te_pp"], r["Te_pp"])
             f = ref.get(r["seed"])
             if f is not None and not f["diverged"]:
-                den = b["Te_pp"] - f["Te_pp"]
-                if abs(den) > 1e-9 * b["Te_pp"]:
-                    r["score"] = (b["Te_pp"] - r["Te_pp"]) / den
-        _ = name
+                try:
+                    r["score"] = normalized_score(r["Te_pp"], b["Te_pp"], f["Te_pp"])
+                except ValueError:  # the reference equals no compensation: no score
+                    pass
 
 
 def finite(values: Sequence[float]) -> list[float]:

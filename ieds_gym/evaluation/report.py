@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import __version__
 from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate_entry, finite
-from .stats import mean_ci
+from .stats import iqm_ci, mean_ci
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 
 ENV_ID = "ieds_gym/TorqueRipple-v0"
@@ -87,19 +87,18 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
                     "suite_version": SUITE_VERSION, "package_version": __version__})
     overall = []
     for spec in policies:
-        scores = finite([r.get("score") for e in entries
-                         for r in per_entry[e.name][spec.name]])
-        red = finite([r.get("Te_pp_reduction_pct") for e in entries
-                      for r in per_entry[e.name][spec.name]])
+        def by_entry(metric: str, name: str = spec.name) -> list[list[float]]:
+            return [finite([r.get(metric) for r in per_entry[e.name][name]]) for e in entries]
+
+        scores, red = by_entry("score"), by_entry("Te_pp_reduction_pct")
         n_div = sum(r["diverged"] for e in entries for r in per_entry[e.name][spec.name])
         row = {"policy": spec.name, "kind": spec.kind, "source": spec.source,
                "n_diverged": n_div}
-        if scores:
-            row["score_iqm"], row["score_ci95_low"], row["score_ci95_high"] = \
-                mean_ci(scores, statistic="iqm")
-        if red:
+        if any(scores):
+            row["score_iqm"], row["score_ci95_low"], row["score_ci95_high"] = iqm_ci(scores)
+        if any(red):
             row["reduction_iqm"], row["reduction_ci95_low"], row["reduction_ci95_high"] = \
-                mean_ci(red, statistic="iqm")
+                iqm_ci(red)
         overall.append(row)
     meta = {"suite_version": SUITE_VERSION, "package_version": __version__, "env_id": env_id,
             "seeds": [int(s) for s in seeds], "entries": [e.name for e in entries],
@@ -127,7 +126,7 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
              "[95 % bootstrap CI] over seeds; metrics from the true electromagnetic torque and "
              "the simulated forces, never from the reward.", "",
              "## Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC), IQM over all "
-             "entries and seeds", "",
+             "entries and seeds [95 % stratified bootstrap CI over (entry, seed)]", "",
              "| rank | policy | kind | score IQM [95 % CI] | Te p-p reduction IQM [%] | "
              "diverged |", "|---|---|---|---|---|---|"]
     ranked = sorted(result["overall"], key=lambda o: -o.get("score_iqm", -np.inf))

@@ -1,7 +1,12 @@
 """Statistics for the leaderboard: bootstrap confidence intervals, IQM, normalised scores.
 
-Uses ``scipy.stats.bootstrap`` (percentile method, fixed seed so tables are reproducible) and
-``scipy.stats.trim_mean`` for the interquartile mean.
+Per (policy, entry, metric): the mean over seeds with a percentile bootstrap interval
+(``scipy.stats.bootstrap``). Aggregated over the suite: the interquartile mean (IQM,
+``scipy.stats.trim_mean``) with a *stratified* bootstrap over (entry, seed), the field's norm
+(Agarwal et al., "Deep RL at the edge of the statistical precipice", NeurIPS 2021; rliable's
+``StratifiedBootstrap``): each resample redraws the seeds within every entry, so the interval
+covers the seed-to-seed variation without mixing the entries' very different scales. Fixed
+seeds make two runs of the leaderboard give identical tables.
 """
 
 from __future__ import annotations
@@ -48,6 +53,37 @@ def mean_ci(x: Sequence[float], confidence: float = 0.95,
     return point, lo, hi
 
 
+def iqm_ci(groups: Sequence[Sequence[float]], confidence: float = 0.95
+           ) -> tuple[float, float, float]:
+    """(IQM, low, high) over all values, with a stratified percentile bootstrap interval.
+
+    Args:
+        groups: the values of each stratum (a suite entry: one value per seed); empty groups
+            are skipped, groups may differ in size (a diverged seed has no value).
+        confidence: interval coverage, in (0, 1).
+
+    Each of :data:`BOOTSTRAP_RESAMPLES` resamples draws, within every group, as many values as
+    it holds, with replacement, and takes the IQM of their union; the interval is the
+    percentile interval of those IQMs. This is rliable's ``StratifiedBootstrap`` with
+    ``aggregate_iqm`` (tasks = entries, runs = seeds), written with numpy because rliable
+    1.2.0 (the latest) needs ``arch``, which does not import with pandas 3.
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence = {confidence!r}: allowed range (0, 1)")
+    arrays = [_check(g, f"groups[{i}]") for i, g in enumerate(groups) if len(g)]
+    if not arrays:
+        raise ValueError("groups: empty sample; need at least one value")
+    point = iqm(np.concatenate(arrays))
+    if all(a.size < 2 or np.ptp(a) == 0.0 for a in arrays):
+        return point, point, point  # no resample differs from the sample
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    draws = np.concatenate([a[rng.integers(0, a.size, (BOOTSTRAP_RESAMPLES, a.size))]
+                            for a in arrays], axis=1)
+    boot = stats.trim_mean(draws, 0.25, axis=1)
+    lo, hi = np.percentile(boot, [50.0 * (1.0 - confidence), 50.0 * (1.0 + confidence)])
+    return point, float(lo), float(hi)
+
+
 def iqm(x: Sequence[float]) -> float:
     """Interquartile mean: the mean of the middle 50 % (trim 25 % each side)."""
     a = _check(x, "x")
@@ -58,10 +94,10 @@ def normalized_score(value: float, none_value: float, reference_value: float) ->
     """0 = no compensation, 1 = the reference controller (QPMR+FFHC); lower metric is better.
 
     Returns NaN-free results only: raises when the reference does not differ from no
-    compensation (the score would be undefined).
+    compensation by more than 1e-9 of it (the score would be undefined).
     """
     den = none_value - reference_value
-    if not math.isfinite(den) or abs(den) < 1e-12 * max(abs(none_value), 1e-30):
+    if not math.isfinite(den) or abs(den) <= 1e-9 * abs(none_value):
         raise ValueError(f"normalized_score: reference ({reference_value!r}) equals no "
                          f"compensation ({none_value!r}); the score is undefined")
     return (none_value - value) / den

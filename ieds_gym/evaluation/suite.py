@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..analysis.metrics import Window
 from ..tasks.scenarios import (
     Randomization,
     Scenario,
@@ -64,6 +65,14 @@ class SuiteEntry:
     metric_end: float | None = None
     group: str = "paper"
     highpass: bool = False
+
+    @property
+    def window(self) -> Window:
+        """The metric window in scenario time: the episode starts after the pre-roll
+        ``scenario.settle``."""
+        t0 = self.scenario.settle
+        return Window(t0 + self.metric_start,
+                      None if self.metric_end is None else t0 + self.metric_end, self.highpass)
 
 
 def default_suite(quick: bool = False) -> list[SuiteEntry]:
