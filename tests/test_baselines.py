@@ -213,7 +213,7 @@ def test_condition1_ffhc_gain_decides_the_figure():
                                                         design) for g in gains})
     reds = [pair_figures(runs[g], without)["reduction_pct"]["Te_pp"] for g in gains]
     assert reds[0] < reds[1] < reds[2]
-    assert reds[2] > 70.0  # full design gain: MODEL_NOTES' ~80 %
+    assert reds[2] > 70.0  # full design gain: docs/MODEL.md §7's ~80 %
     assert PAPER_FFHC_GAIN_SCALE == 0.2
 
 

@@ -6,7 +6,7 @@ run's records (``layout.R_*`` columns) that every table of the project reads: th
 cells, the ``simulate`` summary, the baseline ablation and tuning, the agent benchmarks; a
 figure and a leaderboard cell computed on the same records and window are the same number.
 
-Measurement hygiene:
+Measurement hygiene (docs/MODEL.md §5):
 
 * Means, peak-to-peak and AC RMS are taken over a whole number of electrical periods
   (15 ms at 1000 rpm); use :func:`whole_period_window` to pick the samples.
