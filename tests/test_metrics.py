@@ -378,3 +378,19 @@ def test_hann_window_is_scipys_periodic_hann():
     np.testing.assert_array_equal(m._window_weights("hann", 150), get_window("hann", 150))
     w = m._window_weights("hann", 8)
     assert w[0] == 0.0 and w[4] == pytest.approx(1.0)  # periodic: no second zero at the end
+
+
+def test_figure_lines_keep_every_extreme_with_bounded_points():
+    from ieds_gym.analysis.plots import MAX_POINTS, _envelope
+
+    rng = np.random.default_rng(0)
+    x = np.arange(120_000) * 1e-4
+    y = rng.normal(size=x.size)
+    xe, ye = _envelope(x, y)
+    assert len(xe) <= MAX_POINTS and np.all(np.diff(xe) >= 0)
+    assert ye.max() == y[: len(y) // (MAX_POINTS // 2) * (MAX_POINTS // 2)].max()
+    assert ye.min() == y[: len(y) // (MAX_POINTS // 2) * (MAX_POINTS // 2)].min()
+    f, a = _envelope(x, np.abs(y), peaks_only=True)
+    assert len(f) <= MAX_POINTS and a.max() == np.abs(y)[: len(f) * (len(y) // len(f))].max()
+    short = _envelope(x[:100], y[:100])  # short lines are drawn as they are
+    np.testing.assert_array_equal(short[1], y[:100])
