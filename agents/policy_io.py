@@ -19,12 +19,14 @@ data, the arrays are plain numbers, and both are checked against each other.
 
 :func:`load_sb3_zip` loads a full SB3 ``.zip`` instead (and a ``vecnormalize.pkl`` beside it).
 That path **trusts the file**: SB3 archives and VecNormalize statistics may contain pickled
-Python objects, which run code when loaded. Use it for your own training outputs only.
+Python objects, which run code when loaded. :func:`load_policy` therefore refuses ``.zip`` and
+``.pkl`` files unless ``trust_pickle=True`` (``--trust-pickle`` on the command line); the safe
+route is :func:`export_sb3_archive` (``ieds-gym export MODEL.zip --out DIR``), run once by the
+model's owner, which writes the directory format above.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from collections.abc import Mapping
@@ -33,8 +35,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "AgentPolicy", "PolicyLoadError", "SB3ZipPolicy",
-           "export_policy", "load_policy", "load_sb3_zip"]
+from ieds_gym._io import atomic_open, sha256_file, write_json, write_manifest
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "PICKLE_SUFFIXES", "AgentPolicy", "PolicyLoadError",
+           "SB3ZipPolicy", "UntrustedFileError", "export_policy", "export_sb3_archive",
+           "load_policy", "load_sb3_zip"]
 
 FORMAT = "ieds-gym-mlp-policy"
 FORMAT_VERSION = 1
@@ -43,8 +48,16 @@ CONFIG_FILE = "policy.json"
 ACTIVATIONS = ("tanh", "relu")
 
 
+#: Model files that may hold pickles (SB3 archives, VecNormalize statistics, raw pickles).
+PICKLE_SUFFIXES = (".zip", ".pkl", ".pickle")
+
+
 class PolicyLoadError(ValueError):
     """A policy file that is missing, corrupted or does not fit the env."""
+
+
+class UntrustedFileError(PolicyLoadError):
+    """A model file that can run code when loaded, refused without ``trust_pickle=True``."""
 
 
 # ------------------------------------------------------------------------------ export ---
@@ -101,9 +114,9 @@ def export_policy(model: Any, out_dir: str | Path, *, vec_normalize: Any = None,
     arrays["action_bias"] = policy.action_net.bias.detach().cpu().numpy().astype(np.float32)
     arrays["log_std"] = policy.log_std.detach().cpu().numpy().astype(np.float32)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     wpath = out / WEIGHTS_FILE
-    np.savez(wpath, **arrays)
+    with atomic_open(wpath) as f:
+        np.savez(f, **arrays)
     norm = None
     if vec_normalize is not None and getattr(vec_normalize, "norm_obs", False):
         rms = vec_normalize.obs_rms
@@ -129,12 +142,11 @@ def export_policy(model: Any, out_dir: str | Path, *, vec_normalize: Any = None,
                     "arrays": {k: list(v.shape) for k, v in arrays.items()}},
         "training": dict(training or {}),
     }
-    (out / CONFIG_FILE).write_text(json.dumps(cfg, indent=2) + "\n")
+    write_json(out / CONFIG_FILE, cfg, indent=2, newline=True)
     return out
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+_sha256 = sha256_file
 
 
 # -------------------------------------------------------------------------------- load ---
@@ -359,17 +371,35 @@ def _validate_config(cfg: dict[str, Any], source: str) -> None:
                          and 0 < res["gain"] <= 1), "residual must be null or give a gain")
 
 
-def load_policy(path: str | Path) -> AgentPolicy | SB3ZipPolicy:
-    """Load a policy: a shipped-format directory (or its ``policy.json``), or an SB3 ``.zip``.
+def untrusted_message(path: str | Path) -> str:
+    """Why a pickle-bearing model file is refused, and the safe route."""
+    p = Path(path)
+    return (f"{p}: {p.suffix} model files (stable-baselines3 archives, VecNormalize pickles) can "
+            "run arbitrary code when loaded, so they are refused by default. Safe route: on "
+            f"the machine that trained it, run 'ieds-gym export {p} --out DIR' and pass DIR "
+            "(plain arrays and JSON, loaded without pickle). If you trust this file, pass "
+            "--trust-pickle (trust_pickle=True)")
+
+
+def load_policy(path: str | Path, *, trust_pickle: bool = False) -> AgentPolicy | SB3ZipPolicy:
+    """Load a policy: a shipped-format directory (or its ``policy.json``), or, with
+    ``trust_pickle=True``, an SB3 ``.zip``.
 
     The directory format runs no code from the files (see the module docstring); a ``.zip``
     goes to :func:`load_sb3_zip`, which trusts the file.
 
+    :param trust_pickle: allow files that may hold pickles (:data:`PICKLE_SUFFIXES`).
+    :raises UntrustedFileError: a ``.zip``/``.pkl`` without ``trust_pickle``.
     :raises PolicyLoadError: missing files, a corrupted or mismatched config, weights that do
         not match the config or its checksum.
     """
     p = Path(path)
-    if p.suffix == ".zip":
+    if p.suffix in PICKLE_SUFFIXES:
+        if not trust_pickle:
+            raise UntrustedFileError(untrusted_message(p))
+        if p.suffix != ".zip":
+            raise PolicyLoadError(f"{p}: a VecNormalize or pickle file is not a policy; pass "
+                                  "the SB3 .zip it belongs to")
         return load_sb3_zip(p)
     if p.is_file() and p.name == CONFIG_FILE:
         p = p.parent
@@ -461,10 +491,7 @@ def load_sb3_zip(path: str | Path, vec_normalize_path: str | Path | None = None
                               f"{e})") from None
     vn = None
     if vec_normalize_path is None:
-        for cand in (p.with_name(f"{p.stem}_vecnormalize.pkl"), p.with_name("vecnormalize.pkl")):
-            if cand.is_file():
-                vec_normalize_path = cand
-                break
+        vec_normalize_path = _vecnormalize_beside(p)
     if vec_normalize_path is not None:
         vpath = Path(vec_normalize_path)
         if not vpath.is_file():
@@ -475,3 +502,156 @@ def load_sb3_zip(path: str | Path, vec_normalize_path: str | Path | None = None
             vn = pickle.load(f)  # noqa: S301 -- documented: this loader trusts the files
         vn.training = False
     return SB3ZipPolicy(model, vn, source=str(p))
+
+
+def _vecnormalize_beside(zip_path: Path) -> Path | None:
+    """The VecNormalize statistics saved with a model by ``ieds-gym train``: beside a final
+    model (``vecnormalize.pkl``), a best model (``best_vecnormalize.pkl``) or a checkpoint
+    (``ppo_vecnormalize_<N>_steps.pkl`` for ``ppo_<N>_steps.zip``)."""
+    stem = zip_path.stem
+    names = [f"{stem}_vecnormalize.pkl"]
+    if stem == "best_model":
+        names.append("best_vecnormalize.pkl")
+    prefix, sep, rest = stem.partition("_")
+    if sep and rest.endswith("_steps"):
+        names.append(f"{prefix}_vecnormalize_{rest}.pkl")
+    names.append("vecnormalize.pkl")
+    for name in names:
+        if (zip_path.parent / name).is_file():
+            return zip_path.parent / name
+    return None
+
+
+def _training_manifest(zip_path: Path) -> dict[str, Any] | None:
+    """The ``manifest.json`` of the ``ieds-gym train`` run a model file belongs to (in its
+    directory or the one above, for checkpoints), or None."""
+    for d in (zip_path.parent, zip_path.parent.parent):
+        m = d / "manifest.json"
+        if m.is_file():
+            try:
+                doc = json.loads(m.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                continue
+            if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
+                return doc
+    return None
+
+
+def export_sb3_archive(zip_path: str | Path, out_dir: str | Path, *,
+                       vec_normalize_path: str | Path | None = None, env_id: str | None = None,
+                       env_kwargs: Mapping[str, Any] | None = None, name: str | None = None
+                       ) -> tuple[Path, float]:
+    """Convert a stable-baselines3 PPO ``.zip`` (and its VecNormalize) into the safe format.
+
+    Run this on the machine that trained the model: it **loads the pickles** (see
+    :func:`load_sb3_zip`). The env id, env arguments and residual settings come from the
+    training run's ``manifest.json`` (beside the zip or one directory up) unless given. The
+    export is checked against the SB3 model on observations of that env.
+
+    :param zip_path: the SB3 archive (``final_model.zip``, ``best_model.zip``, a checkpoint).
+    :param out_dir: the policy directory to write (``policy.npz``, ``policy.json``,
+        ``SHA256SUMS``).
+    :param vec_normalize_path: default: the statistics saved beside the zip by
+        ``ieds-gym train``.
+    :param env_id, env_kwargs: the training env (default: from the manifest).
+    :param name: the policy's name (default: the output directory's name).
+    :return: ``(out_dir, max |exported action - SB3 action|)`` over the check observations.
+    :raises PolicyLoadError: the archive, its statistics or the env description are missing,
+        or the export does not reproduce the model.
+    """
+    import gymnasium as gym
+
+    import ieds_gym  # noqa: F401 -- registers the env ids
+
+    zp = Path(zip_path)
+    if zp.suffix != ".zip":
+        raise PolicyLoadError(f"{zp}: expected a stable-baselines3 .zip archive")
+    manifest = _training_manifest(zp)
+    cfg = (manifest or {}).get("config", {})
+    env_id = env_id or cfg.get("env_id")
+    if env_kwargs is None:
+        env_kwargs = cfg.get("env")
+    if env_id is None or env_kwargs is None:
+        raise PolicyLoadError(f"{zp}: no training manifest.json beside it or one directory up; "
+                              "give the training env with --env ID and --env-kwargs JSON")
+    vpath = Path(vec_normalize_path) if vec_normalize_path is not None \
+        else _vecnormalize_beside(zp)
+    if vpath is None and cfg.get("vec_normalize", {}).get("enabled"):
+        raise PolicyLoadError(f"{zp}: its training config normalised observations, but no "
+                              "VecNormalize statistics were found beside it; give them with "
+                              "--vecnormalize PATH")
+    pol = load_sb3_zip(zp, vpath)
+    res = cfg.get("residual") or {}
+    residual = {"base": res["base"], "gain": res["gain"]} if res.get("enabled") else None
+    training = {"exported_from": zp.name,
+                "vecnormalize": vpath.name if vpath is not None else None,
+                **({k: manifest[k] for k in ("command", "seed", "n_envs", "timesteps_done",
+                                             "wall_time_s", "versions") if k in manifest}
+                   if manifest else {})}
+    env = gym.make(env_id, **dict(env_kwargs))
+    try:
+        pol.check_spaces(env.observation_space, env.action_space)
+        obs = [env.reset(seed=0)[0]]
+        env.action_space.seed(0)
+        rng = np.random.default_rng(0)
+        for _ in range(31):
+            o, _, term, trunc, _ = env.step(env.action_space.sample() * 0.3)
+            obs.append(o)
+            if term or trunc:
+                obs.append(env.reset(seed=int(rng.integers(1 << 31)))[0])
+    finally:
+        env.close()
+    out = export_policy(pol.model, out_dir, vec_normalize=pol.vec_normalize, env_id=env_id,
+                        env_kwargs=env_kwargs, name=name, training=training, residual=residual)
+    safe = load_policy(out)
+    batch = np.asarray(obs, np.float32)
+    err = float(np.max(np.abs(safe.predict(batch)[0] - pol.predict(batch)[0])))
+    if not err <= 1e-4:
+        raise PolicyLoadError(f"{zp}: the exported policy differs from the SB3 model by {err:.3g} "
+                              "on the check observations; the model is not a plain MlpPolicy")
+    write_manifest(out)
+    return out, err
+
+
+def export_main(argv: list[str] | None = None, prog: str = "ieds-gym export") -> int:
+    """``ieds-gym export MODEL.zip --out DIR``: :func:`export_sb3_archive` from the command
+    line. Exit status 0, or 2 (with argparse's standard message) for bad arguments or a model
+    that cannot be exported."""
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog=prog, description="Convert a stable-baselines3 PPO .zip (and its VecNormalize "
+        "statistics) into the safe policy format (policy.npz + policy.json, loaded without "
+        "pickle). Loads the pickles: run it on the machine that trained the model.")
+    ap.add_argument("model", help="the SB3 .zip (final_model.zip, best_model.zip, a checkpoint)")
+    ap.add_argument("--out", required=True, help="the policy directory to write")
+    ap.add_argument("--vecnormalize", default=None,
+                    help="VecNormalize .pkl (default: the one saved beside the model)")
+    ap.add_argument("--env", default=None,
+                    help="training env id (default: from the run's manifest.json)")
+    ap.add_argument("--env-kwargs", default=None, type=_json_object,
+                    help="training env arguments as a JSON object (default: from the manifest)")
+    ap.add_argument("--name", default=None, help="policy name (default: the --out directory's)")
+    args = ap.parse_args(argv)
+    try:
+        out, err = export_sb3_archive(args.model, args.out, vec_normalize_path=args.vecnormalize,
+                                      env_id=args.env, env_kwargs=args.env_kwargs,
+                                      name=args.name)
+    except (PolicyLoadError, ValueError, TypeError) as e:
+        ap.error(str(e))
+    pol = load_policy(out)
+    print(f"exported {args.model} -> {out}/ ({CONFIG_FILE}, {WEIGHTS_FILE}, SHA256SUMS): "
+          f"{pol!r}; max |action - SB3 action| = {err:.2g} on 32 check observations")
+    return 0
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    import argparse
+
+    try:
+        v = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"invalid JSON: {e}") from None
+    if not isinstance(v, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return v

@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from ._cli_args import finite_float, positive_float, seed
 from .physics.params import ParameterError
 
 CONTROLLERS = ("none", "qpmr", "ffhc", "qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
@@ -128,9 +129,10 @@ def shipped_agents(make_base) -> list:
     return out
 
 
-def user_policy(ref: str):
+def user_policy(ref: str, trust_pickle: bool = False):
     """A PolicySpec from ``module:object`` (an object with ``predict``, or a zero-argument
-    factory/class returning one; optional ``env_kwargs`` attribute) or a saved-model path."""
+    factory/class returning one; optional ``env_kwargs`` attribute) or a saved-model path
+    (a ``.zip`` only with ``trust_pickle``: it can run code when loaded)."""
     import importlib
     from pathlib import Path
 
@@ -140,7 +142,7 @@ def user_policy(ref: str):
     if path.exists():
         from agents.policy_io import load_policy  # lazy
 
-        pol = load_policy(path)
+        pol = load_policy(path, trust_pickle=trust_pickle)
         kw = getattr(pol, "interface_kwargs", None)
         if getattr(pol, "config", {}).get("residual"):
             raise PolicyError(f"--policy {ref!r} is a residual agent: evaluate it through the "
@@ -169,7 +171,8 @@ def user_policy(ref: str):
                       source=ref)
 
 
-def _select_policies(names: list[str] | None, users: list[str] | None) -> list:
+def _select_policies(names: list[str] | None, users: list[str] | None,
+                     trust_pickle: bool = False) -> list:
     from .evaluation.evaluator import PolicyError
 
     specs = builtin_policies()
@@ -182,7 +185,7 @@ def _select_policies(names: list[str] | None, users: list[str] | None) -> list:
         keep = set(names) | {"none", "qpmr_ffhc"}
         specs = [s for s in specs if s.name in keep]
     for u in users or []:
-        specs.append(user_policy(u))
+        specs.append(user_policy(u, trust_pickle))
     return specs
 
 
@@ -192,32 +195,44 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
     seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
     entries = get_entries(args.scenarios, quick=args.quick)
-    specs = _select_policies(args.policies, args.user_policy)
-    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet)
+    specs = _select_policies(args.policies, args.user_policy, args.trust_pickle)
     from pathlib import Path
+
+    from .evaluation.cache import ResultsCache
+
+    cache = None if args.no_cache else ResultsCache(Path(args.out) / "cache")
+    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet, cache=cache)
 
     md = (Path(args.out) / "leaderboard.md").read_text()
     print(md.split("## Te peak-to-peak reduction")[0] if not args.full else md)
     print(f"{len(specs)} policies x {len(entries)} entries x {len(seeds)} seeds in "
           f"{res['meta']['wall_s']:.0f} s; tables and figures in {args.out}/")
+    if cache is not None:
+        print(f"cache {cache.directory}/: {cache.hits} seed results reused, {cache.misses} "
+              "computed (--no-cache recomputes all)")
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import json
+    from functools import partial
     from pathlib import Path
 
+    from ._io import write_json, write_manifest
+    from .evaluation.cache import ResultsCache
     from .evaluation.evaluator import add_paired_metrics, evaluate
+    from .evaluation.report import ENV_ID
     from .evaluation.stats import mean_ci
     from .evaluation.suite import EVAL_SEEDS, get_entries
 
     specs = {s.name: s for s in builtin_policies()}
-    spec = specs.get(args.policy) or user_policy(args.policy)
+    spec = specs.get(args.policy) or user_policy(args.policy, args.trust_pickle)
     entry = get_entries([args.scenario])[0]
     seeds = args.seeds or EVAL_SEEDS[:3]
-    rows = {spec.name: evaluate(spec, entry, seeds)}
+    cache = None if args.no_cache else ResultsCache(Path(args.out) / "cache")
+    run = evaluate if cache is None else partial(cache.rows, evaluate)
+    rows = {spec.name: run(spec, entry, seeds, ENV_ID)}
     if spec.name != "none":
-        rows["none"] = evaluate(specs["none"], entry, seeds)
+        rows["none"] = run(specs["none"], entry, seeds, ENV_ID)
     add_paired_metrics(rows)
     out = {"policy": spec.name, "scenario": entry.name, "seeds": list(seeds),
            "per_seed": rows[spec.name], "summary": {}}
@@ -233,8 +248,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if n_div:
         print(f"  diverged on {n_div} seed(s): {[r['reason'] for r in rows[spec.name]]}")
     path = Path(args.out)
-    path.mkdir(parents=True, exist_ok=True)
-    (path / f"evaluate_{spec.name}_{entry.name}.json").write_text(json.dumps(out, indent=1))
+    write_json(path / f"evaluate_{spec.name}_{entry.name}.json", out, indent=1)
+    write_manifest(path, exclude=["cache"])
     print(f"saved {path}/evaluate_{spec.name}_{entry.name}.json")
     return 0
 
@@ -260,18 +275,24 @@ def cmd_train(args: argparse.Namespace | list[str]) -> int:
     return run_train(targs, base_policy=base)
 
 
+def cmd_export(args: argparse.Namespace | list[str]) -> int:
+    from agents.policy_io import export_main  # lazy: agents on top (imports torch)
+
+    return export_main(args if isinstance(args, list) else [])
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
     sp = sub.add_parser("simulate", help="simulate a scenario and write signals, summary, figures")
     sp.add_argument("--scenario", default="condition1",
                     choices=["condition1", "condition2", "sensor_offset", "op"])
-    sp.add_argument("--speed-rpm", type=float, default=None)
-    sp.add_argument("--torque-nm", type=float, default=None, help="motor-side load torque")
-    sp.add_argument("--duration", type=float, default=None, help="simulated time [s]")
-    sp.add_argument("--dt", type=float, default=10e-6, help="integration step [s]")
-    sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--offset-a", type=float, default=None,
+    sp.add_argument("--speed-rpm", type=finite_float, default=None)
+    sp.add_argument("--torque-nm", type=finite_float, default=None, help="motor-side load torque")
+    sp.add_argument("--duration", type=positive_float, default=None, help="simulated time [s]")
+    sp.add_argument("--dt", type=positive_float, default=10e-6, help="integration step [s]")
+    sp.add_argument("--seed", type=seed, default=0)
+    sp.add_argument("--offset-a", type=finite_float, default=None,
                     help="sensor_offset scenario: phase-A sensor offset [A]")
     sp.add_argument("--controller", default="none", choices=CONTROLLERS)
     sp.add_argument("--out", default="out/simulate")
@@ -283,13 +304,17 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--out", default="out/leaderboard")
     lb.add_argument("--quick", action="store_true",
                     help="reduced suite (5 entries, 3 seeds): minutes on a laptop")
-    lb.add_argument("--seeds", type=int, nargs="+", default=None)
+    lb.add_argument("--seeds", type=seed, nargs="+", default=None)
     lb.add_argument("--scenarios", nargs="+", default=None, help="suite entries (default all)")
     lb.add_argument("--policies", nargs="+", default=None,
                     help="built-in policies to include (none and qpmr_ffhc are always in)")
     lb.add_argument("--user-policy", action="append", default=None,
                     help="module:object or a saved model path; repeatable")
     lb.add_argument("--full", action="store_true", help="print every table")
+    lb.add_argument("--no-cache", action="store_true",
+                    help="recompute every cell (default: reuse OUT/cache, fill it as cells end)")
+    lb.add_argument("--trust-pickle", action="store_true",
+                    help="allow --user-policy .zip models (they can run code when loaded)")
     lb.add_argument("--quiet", action="store_true")
     lb.set_defaults(func=cmd_leaderboard)
 
@@ -303,9 +328,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", required=True,
                     help="built-in name, module:object, or a saved model path")
     ev.add_argument("--scenario", default="condition1")
-    ev.add_argument("--seeds", type=int, nargs="+", default=None)
+    ev.add_argument("--seeds", type=seed, nargs="+", default=None)
     ev.add_argument("--out", default="out/evaluate")
+    ev.add_argument("--no-cache", action="store_true", help="recompute (default: reuse OUT/cache)")
+    ev.add_argument("--trust-pickle", action="store_true",
+                    help="allow a .zip model (it can run code when loaded)")
     ev.set_defaults(func=cmd_evaluate)
+
+    ex = sub.add_parser("export", add_help=False,  # parsed in agents.policy_io (imports torch)
+                        help="convert an SB3 .zip (+ VecNormalize) into the safe policy format")
+    ex.set_defaults(func=cmd_export)
     return ap
 
 
@@ -313,12 +345,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["train"]:  # its own parser (see build_parser)
         return cmd_train(argv[1:])
+    if argv[:1] == ["export"]:
+        return cmd_export(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except (ParameterError, ValueError, FileNotFoundError) as e:
         print(f"ieds-gym: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a full disk, no permission: outputs are written atomically
+        print(f"ieds-gym: error: {e}; files written before are intact and finished results "
+              "are cached: fix the cause and run the same command again", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -99,7 +99,11 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
               **spec.env_kwargs}
     n = len(seeds)
     venv = IEDSVectorEnv(num_envs=n, autoreset_mode="Disabled", **kwargs)
-    policy = spec.make()
+    try:
+        policy = spec.make()
+    except Exception as e:  # a submission's factory
+        raise PolicyError(f"policy {spec.name!r}: making it raised {type(e).__name__}: {e}") \
+            from e
     if not callable(getattr(policy, "predict", None)):
         raise PolicyError(f"policy {spec.name!r} ({type(policy).__name__}) has no predict("
                           "observation, state, episode_start, deterministic) method")
@@ -112,9 +116,16 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     reasons: list[str | None] = [None] * n
     steps = venv.max_episode_steps
     lengths = np.zeros(n, np.int64)
-    for _ in range(steps):
-        act, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
-        a = _check_action(spec, act, n, dim)
+    for k in range(steps):
+        try:
+            act, state = policy.predict(obs, state=state, episode_start=start,
+                                        deterministic=True)
+            a = _check_action(spec, act, n, dim)
+        except PolicyError as e:
+            raise PolicyError(f"{e} at agent step {k} of {steps}") from None
+        except Exception as e:  # the policy's own fault: the leaderboard marks the cell failed
+            raise PolicyError(f"policy {spec.name!r} raised {type(e).__name__}: {e} at agent "
+                              f"step {k} of {steps}") from e
         obs, _, term, trunc, info = venv.step(a)
         start = np.zeros(n, bool)
         r = np.array(info["records"], copy=True)  # (n, action_period, N_REC)
@@ -217,7 +228,7 @@ def add_paired_metrics(rows: dict[str, list[dict[str, Any]]], none: str = "none"
     for name, rs in rows.items():
         for r in rs:
             b = base.get(r["seed"])
-            if r["diverged"] or b is None or b["diverged"]:
+            if r["diverged"] or r.get("failed") or b is None or b["diverged"] or b.get("failed"):
                 continue
             r["Te_pp_reduction_pct"] = metrics.reduction_pct(b["Te_pp"], r["Te_pp"])
             f = ref.get(r["seed"])

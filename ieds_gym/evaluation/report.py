@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 from collections.abc import Sequence
@@ -12,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from .._io import save_figure, write_json, write_manifest, write_text
+from .cache import ResultsCache, run_cell
 from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate, finite
 from .stats import mean_ci
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
@@ -21,11 +22,14 @@ ENV_ID = "ieds_gym/TorqueRipple-v0"
 
 def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
                     seeds: Sequence[int] = EVAL_SEEDS, out_dir: str | Path | None = None,
-                    env_id: str = ENV_ID, progress: bool = True) -> dict[str, Any]:
+                    env_id: str = ENV_ID, progress: bool = True,
+                    cache: ResultsCache | None = None) -> dict[str, Any]:
     """Evaluate every policy on every entry and seed; aggregate; write the outputs.
 
     ``policies`` must contain "none" (no compensation) and should contain "qpmr_ffhc"
-    (the normalised score's reference).
+    (the normalised score's reference). With ``cache``, finished cells are stored as they
+    come and cached ones are not recomputed (:mod:`ieds_gym.evaluation.cache`); a cell whose
+    policy fails is marked failed with the reason and the run goes on.
     """
     names = [p.name for p in policies]
     if "none" not in names:
@@ -46,7 +50,7 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
         for spec in policies:
             if bar is not None:
                 bar.set_postfix_str(f"{spec.name} @ {entry.name}")
-            rows[spec.name] = evaluate(spec, entry, seeds, env_id,
+            rows[spec.name] = run_cell(evaluate, cache, spec, entry, seeds, env_id,
                                        traces=traces.setdefault(entry.name, {}),
                                        trace_name=spec.name)
             if bar is not None:
@@ -57,12 +61,14 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
         bar.close()
     wall = time.perf_counter() - t0
     result = aggregate(per_entry, policies, entries, seeds, env_id)
-    result["meta"]["wall_s"] = round(wall, 1)
     if out_dir is not None:
         write_outputs(result, per_entry, policies, entries, Path(out_dir))
         for name, tr in traces.items():
             if name in ("condition1", "sensor_offset"):
                 plot_spectra(tr, name, Path(out_dir) / f"spectra_{name}.png")
+        write_manifest(out_dir, exclude=["cache"])
+    # after writing: the files hold results only, so a re-run (cached or not) is byte-identical
+    result["meta"]["wall_s"] = round(wall, 1)
     return result
 
 
@@ -101,10 +107,13 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
             row["reduction_iqm"], row["reduction_ci95_low"], row["reduction_ci95_high"] = \
                 mean_ci(red, statistic="iqm")
         overall.append(row)
+    failed = [{"policy": spec.name, "scenario": e.name, "reason": rows[0]["reason"]}
+              for e in entries for spec in policies
+              if (rows := per_entry[e.name][spec.name]) and rows[0].get("failed")]
     meta = {"suite_version": SUITE_VERSION, "package_version": __version__, "env_id": env_id,
             "seeds": [int(s) for s in seeds], "entries": [e.name for e in entries],
             "machine": platform.platform(), "python": platform.python_version()}
-    return {"meta": meta, "records": records, "overall": overall}
+    return {"meta": meta, "records": records, "overall": overall, "failed": failed}
 
 
 def _fmt(rec: dict[str, Any] | None, digits: int = 2) -> str:
@@ -137,6 +146,11 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
         rd = (f"{o['reduction_iqm']:.1f} [{o['reduction_ci95_low']:.1f}, "
               f"{o['reduction_ci95_high']:.1f}]" if "reduction_iqm" in o else "-")
         lines.append(f"| {i} | {o['policy']} | {o['kind']} | {sc} | {rd} | {o['n_diverged']} |")
+    if result.get("failed"):
+        lines += ["", "## Failed cells (the policy raised or returned invalid actions; no "
+                  "metrics)", "", "| policy | entry | reason |", "|---|---|---|"]
+        lines += [f"| {f['policy']} | {f['scenario']} | {f['reason']} |"
+                  for f in result["failed"]]
     lines += ["", "## Te peak-to-peak reduction vs no compensation [%], per entry", ""]
     lines.append("| policy | " + " | ".join(e.name for e in entries) + " |")
     lines.append("|---" * (len(entries) + 1) + "|")
@@ -160,10 +174,9 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
 def write_outputs(result: dict[str, Any], per_entry: dict[str, Any],
                   policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
                   out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "leaderboard.json").write_text(json.dumps(result, indent=1, sort_keys=True))
-    (out / "leaderboard.md").write_text(markdown(result, entries))
-    (out / "per_seed.json").write_text(json.dumps(per_entry, indent=1, sort_keys=True))
+    write_json(out / "leaderboard.json", result, indent=1, sort_keys=True)
+    write_text(out / "leaderboard.md", markdown(result, entries))
+    write_json(out / "per_seed.json", per_entry, indent=1, sort_keys=True)
     plot_ranking(result, out / "ranking.png")
 
 
@@ -188,7 +201,7 @@ def plot_ranking(result: dict[str, Any], path: Path) -> None:
     ax.axvline(1, color="k", lw=0.8, ls="--")
     ax.set_xlabel("normalised score, IQM with 95 % CI (0 = none, 1 = QPMR+FFHC)")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -222,5 +235,5 @@ def plot_spectra(traces: dict[str, tuple[np.ndarray, np.ndarray]], entry: str,
     axes[-1, 0].set_xlabel("f [Hz]")
     fig.suptitle(f"Te spectra, {entry}, first seed (cf. paper Fig. 20)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
