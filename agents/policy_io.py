@@ -35,7 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from ieds_gym._io import atomic_open, sha256_file, write_json, write_manifest
+from ieds_gym._io import (
+    PICKLE_SUFFIXES,
+    atomic_open,
+    sha256_file,
+    untrusted_message,
+    write_json,
+    write_manifest,
+)
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "PICKLE_SUFFIXES", "AgentPolicy", "PolicyLoadError",
            "SB3ZipPolicy", "UntrustedFileError", "export_policy", "export_sb3_archive",
@@ -46,10 +53,6 @@ FORMAT_VERSION = 1
 WEIGHTS_FILE = "policy.npz"
 CONFIG_FILE = "policy.json"
 ACTIVATIONS = ("tanh", "relu")
-
-
-#: Model files that may hold pickles (SB3 archives, VecNormalize statistics, raw pickles).
-PICKLE_SUFFIXES = (".zip", ".pkl", ".pickle")
 
 
 class PolicyLoadError(ValueError):
@@ -369,16 +372,6 @@ def _validate_config(cfg: dict[str, Any], source: str) -> None:
     res = cfg.get("residual")
     need(res is None or (isinstance(res, dict) and isinstance(res.get("gain"), (int, float))
                          and 0 < res["gain"] <= 1), "residual must be null or give a gain")
-
-
-def untrusted_message(path: str | Path) -> str:
-    """Why a pickle-bearing model file is refused, and the safe route."""
-    p = Path(path)
-    return (f"{p}: {p.suffix} model files (stable-baselines3 archives, VecNormalize pickles) can "
-            "run arbitrary code when loaded, so they are refused by default. Safe route: on "
-            f"the machine that trained it, run 'ieds-gym export {p} --out DIR' and pass DIR "
-            "(plain arrays and JSON, loaded without pickle). If you trust this file, pass "
-            "--trust-pickle (trust_pickle=True)")
 
 
 def load_policy(path: str | Path, *, trust_pickle: bool = False) -> AgentPolicy | SB3ZipPolicy:

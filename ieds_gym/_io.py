@@ -28,9 +28,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["MANIFEST", "atomic_path", "atomic_open", "write_bytes", "write_text", "write_json",
-           "save_npz", "save_figure", "sha256_file", "write_manifest", "read_manifest",
-           "verify_manifest"]
+__all__ = ["MANIFEST", "PICKLE_SUFFIXES", "atomic_open", "atomic_path", "read_manifest",
+           "save_figure", "save_npz", "sha256_file", "untrusted_message", "verify_manifest",
+           "write_bytes", "write_json", "write_manifest", "write_text"]
 
 #: File name of the manifest written into every output directory.
 MANIFEST = "SHA256SUMS"
@@ -139,6 +139,22 @@ def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
     with atomic_open(p) as f:
         fig.savefig(f, **savefig_kwargs)
     return p
+
+
+# ---------------------------------------------------------------------------- trust ---
+#: Model files that may hold pickles (SB3 archives, VecNormalize statistics, raw pickles):
+#: loading them can run arbitrary code, so they are refused unless trusted explicitly.
+PICKLE_SUFFIXES = (".zip", ".pkl", ".pickle")
+
+
+def untrusted_message(path: str | Path) -> str:
+    """Why a pickle-bearing model file is refused, and the safe route."""
+    p = Path(path)
+    return (f"{p}: {p.suffix} model files (stable-baselines3 archives, VecNormalize pickles) can "
+            "run arbitrary code when loaded, so they are refused by default. Safe route: on "
+            f"the machine that trained it, run 'ieds-gym export {p} --out DIR' and pass DIR "
+            "(plain arrays and JSON, loaded without pickle). If you trust this file, pass "
+            "--trust-pickle (trust_pickle=True)")
 
 
 # ------------------------------------------------------------------------- manifest ---

@@ -126,7 +126,7 @@ def test_sb3_zip_loader(tmp_path, exported):
     obs = _observations()
     np.testing.assert_array_equal(pol.predict(obs, deterministic=True)[0],
                                   model.predict(vn.normalize_obs(obs), deterministic=True)[0])
-    assert load_policy(tmp_path / "m.zip").n_act == 12
+    assert load_policy(tmp_path / "m.zip", trust_pickle=True).n_act == 12
     with pytest.raises(PolicyLoadError, match="does not exist"):
         load_sb3_zip(tmp_path / "none.zip")
     (tmp_path / "junk.zip").write_bytes(b"not a zip")

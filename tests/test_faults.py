@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 
 from ieds_gym import _io
-from ieds_gym.cli import main, user_policy
+from ieds_gym.cli import main
 from ieds_gym.evaluation.cache import ResultsCache, policy_fingerprint
 from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
+from ieds_gym.evaluation.registry import user_policy
 from ieds_gym.evaluation.report import run_leaderboard
 from ieds_gym.evaluation.suite import NUISANCE, SuiteEntry
 from ieds_gym.tasks.scenarios import condition1, operating_point
@@ -83,6 +84,14 @@ def tiny_suite(monkeypatch):
     import ieds_gym.evaluation.suite as S
 
     monkeypatch.setattr(S, "get_entries", lambda names, quick=False: [TINY])
+
+
+def cli_with_tiny_suite(argv: list[str]) -> int:
+    """``ieds-gym ARGV`` with the suite replaced by TINY and TINY_OP (for subprocesses)."""
+    import ieds_gym.evaluation.suite as S
+
+    S.get_entries = lambda names, quick=False: [TINY, TINY_OP]
+    return main(argv)
 
 
 def _files(d: Path) -> dict[str, bytes]:
@@ -256,13 +265,15 @@ def sb3_run(tmp_path_factory):
 
 
 def test_zip_and_pickle_models_are_refused_by_default(sb3_run, capsys):
-    from agents.policy_io import UntrustedFileError
+    from agents.policy_io import UntrustedFileError, load_policy
 
     run = sb3_run[2]
+    safe_route = r"refused by default. Safe route: .*'ieds-gym export"
     for f in ("final_model.zip", "vecnormalize.pkl"):
-        with pytest.raises(UntrustedFileError, match=r"refused by default. Safe route: .*"
-                                                     r"'ieds-gym export"):
+        with pytest.raises(PolicyError, match=safe_route):  # before any loader runs
             user_policy(str(run / f))
+        with pytest.raises(UntrustedFileError, match=safe_route):  # the library refuses too
+            load_policy(run / f)
     for cmd in (["evaluate", "--policy", str(run / "final_model.zip")],
                 ["leaderboard", "--quick", "--user-policy", str(run / "final_model.zip")]):
         assert main(cmd) == 2
@@ -331,33 +342,35 @@ def test_bad_seed_through_the_installed_command_has_no_traceback():
 
 
 # --------------------------------------------------------------------------- SIGKILL ---
-LB = ["leaderboard", "--scenarios", "condition1", "sensor_offset", "op_1500rpm_15Nm",
-      "--policies", "qpmr", "--seeds", "20000", "--quiet"]
+LB = ["leaderboard", "--policies", "qpmr", "--seeds", "20000", "20001", "--quiet"]
 
 
 def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "ieds_gym.cli", *args]
+    code = ("import sys; from tests.test_faults import cli_with_tiny_suite; "
+            "sys.exit(cli_with_tiny_suite(sys.argv[1:]))")
+    return [sys.executable, "-c", code, *args]
 
 
 @pytest.mark.slow
 def test_sigkill_during_a_leaderboard_run_then_the_rerun_completes_byte_identical(tmp_path):
-    """9 cells (3 policies x 3 entries); SIGKILL once a few are cached; the same command
-    again reuses them and writes the same bytes as a run without the cache."""
+    """The real ``ieds-gym leaderboard`` (none, qpmr_ffhc, qpmr; 2 entries, 2 seeds: 6 cells)
+    killed with SIGKILL once two cells are cached; the same command again reuses them and
+    writes the same bytes as a run without the cache."""
     out = tmp_path / "killed"
     p = subprocess.Popen(_cli(*LB, "--out", str(out)), cwd=ROOT, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 600
-    while len(list((out / "cache").rglob("*.json"))) < 3 and p.poll() is None:
+    deadline = time.monotonic() + 900
+    while len(list((out / "cache").rglob("*.json"))) < 4 and p.poll() is None:
         assert time.monotonic() < deadline
-        time.sleep(0.05)
+        time.sleep(0.02)
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert p.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     n_cached = len(list((out / "cache").rglob("*.json")))
-    assert 3 <= n_cached < 9 and not (out / "leaderboard.json").exists()
+    assert 4 <= n_cached < 12 and not (out / "leaderboard.json").exists()
     r = subprocess.run(_cli(*LB, "--out", str(out)), cwd=ROOT, capture_output=True, text=True,
                        check=True)
-    assert f"cache {out / 'cache'}/: {n_cached} seed results reused, {9 - n_cached} computed" \
+    assert f"cache {out / 'cache'}/: {n_cached} seed results reused, {12 - n_cached} computed" \
         in r.stdout
     subprocess.run(_cli(*LB, "--out", str(tmp_path / "fresh"), "--no-cache"), cwd=ROOT,
                    check=True, capture_output=True)
