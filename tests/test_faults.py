@@ -354,20 +354,24 @@ def _cli(*args: str) -> list[str]:
 @pytest.mark.slow
 def test_sigkill_during_a_leaderboard_run_then_the_rerun_completes_byte_identical(tmp_path):
     """The real ``ieds-gym leaderboard`` (none, qpmr_ffhc, qpmr; 2 entries, 2 seeds: 6 cells)
-    killed with SIGKILL once two cells are cached; the same command again reuses them and
-    writes the same bytes as a run without the cache."""
+    killed with SIGKILL once 3 seed results are cached (a cell may be half-stored); the same
+    command again reuses them, computes the rest and writes the same bytes as a run without
+    the cache."""
     out = tmp_path / "killed"
     p = subprocess.Popen(_cli(*LB, "--out", str(out)), cwd=ROOT, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 900
-    while len(list((out / "cache").rglob("*.json"))) < 4 and p.poll() is None:
+    def cached() -> int:  # finished rows (a SIGKILL may leave a hidden temporary file)
+        return len(list((out / "cache").rglob("seed*.json")))
+
+    while cached() < 3 and p.poll() is None:
         assert time.monotonic() < deadline
         time.sleep(0.02)
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert p.returncode == -signal.SIGKILL, "the run finished before it could be killed"
-    n_cached = len(list((out / "cache").rglob("*.json")))
-    assert 4 <= n_cached < 12 and not (out / "leaderboard.json").exists()
+    n_cached = cached()
+    assert 3 <= n_cached < 12 and not (out / "leaderboard.json").exists()
     r = subprocess.run(_cli(*LB, "--out", str(out)), cwd=ROOT, capture_output=True, text=True,
                        check=True)
     assert f"cache {out / 'cache'}/: {n_cached} seed results reused, {12 - n_cached} computed" \
