@@ -36,6 +36,7 @@ def _build_scenario(args: argparse.Namespace):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from ._io import write_manifest
     from .analysis.simulate import format_table, paper_comparison, run_scenario, save_run
     from .evaluation import registry
 
@@ -53,6 +54,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         comp_dir = out / "before_after"
         comp_dir.mkdir(exist_ok=True)
         plot_run(result, comp_dir, before=before)
+        write_manifest(out)  # again, with before_after/
     s = result.summary
     print(f"scenario {sc.name}: {sc.description or ''}")
     print(f"dt = {args.dt:g} s, duration = {sc.duration:g} s, wall = {s['wall_s']:.2f} s "

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._io import save_figure
 from . import metrics
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -90,7 +91,7 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
             axes[row, 0].set_title(name, fontsize=9)
         fig.suptitle(f"{title} — {result.scenario.name}", fontsize=10)
         fig.tight_layout()
-        fig.savefig(out / fname, dpi=90)
+        save_figure(fig, out / fname, dpi=90)
         plt.close(fig)
 
     panel("te.png", ["Te"], "N·m", "Electromagnetic torque (cf. paper Fig. 10 / 20)")
@@ -114,6 +115,6 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
     axes[2].set_ylabel("speed [rpm]")
     axes[2].set_xlabel("t [s]")
     fig.tight_layout()
-    fig.savefig(out / "overview.png", dpi=90)
+    save_figure(fig, out / "overview.png", dpi=90)
     plt.close(fig)
     _ = np  # numpy used by callers through metrics

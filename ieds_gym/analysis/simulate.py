@@ -7,7 +7,6 @@ command is a thin layer over these.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from .._io import save_npz, write_json, write_manifest
 from . import metrics
 from ..physics import layout as L
 from ..physics.simulator import DivergenceError, Simulator
@@ -215,16 +215,16 @@ def _json_default(o: Any) -> Any:
 
 
 def save_run(result: SimulationResult, out_dir: str | Path, figures: bool = True) -> Path:
-    """Write signals.npz, summary.json and (optionally) PNG figures into out_dir."""
+    """Write signals.npz, summary.json and (optionally) PNG figures into out_dir, each
+    atomically, and its SHA256SUMS manifest."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out / "signals.npz", **result.signals)
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2,
-                                                 default=_json_default))
+    save_npz(out / "signals.npz", compressed=True, **result.signals)
+    write_json(out / "summary.json", result.summary, indent=2, default=_json_default)
     if figures and len(result.signals["t"]) > 10:
         from .plots import plot_run
 
         plot_run(result, out)
+    write_manifest(out)
     return out
 
 
