@@ -139,6 +139,7 @@ C_COMP_Q = CTRL.add("comp_q", "V", "harmonic compensation voltage applied (input
 C_SAT = CTRL.add("sat", "-", "1 when the voltage limit was active this period", kind="i")
 C_K = CTRL.add("k", "-", "index of the current control period (time = k T_s)", kind="i")
 C_TE_EST = CTRL.add("Te_est", "N·m", "torque estimated from the sampled currents")
+C_TFF = CTRL.add("T_ff", "N·m", "torque demand fed forward this period (external input E_TFF)")
 N_CTRL = CTRL.size
 
 # Status codes returned by the kernels
@@ -149,8 +150,9 @@ STATUS_TEXT = {ST_OK: "ok", ST_NONFINITE: "state became non-finite",
 
 # -------------------------------------------------------------- external inputs (E) ---
 # External torques held over a control period, N·m, on each torsional DOF, positive in the
-# DOF's driven direction (a load is negative).
-N_EXT = len(TORSIONAL_NAMES)
+# DOF's driven direction (a load is negative); then the vehicle's torque demand.
+E_TFF = len(TORSIONAL_NAMES)  # torque demand added to the speed loop's output (feed-forward), N·m
+N_EXT = E_TFF + 1
 
 # --------------------------------------------------------------- per-period record (R) ---
 # Signals at the period start t_k = k T_s (except the counts, over the period).
@@ -170,8 +172,8 @@ R_VD = RECORD.add("v_d", "V", "d voltage command incl. compensation")
 R_VQ = RECORD.add("v_q", "V", "q voltage command incl. compensation")
 R_COMP_D = RECORD.add("comp_d", "V", "compensation voltage, d")
 R_COMP_Q = RECORD.add("comp_q", "V", "compensation voltage, q")
-R_CONTACT_LOSS = RECORD.add("contact_loss", "-", "sub-steps of this period with a mesh inside "
-                            "its backlash", kind="i")
+R_CONTACT_LOSS = RECORD.add("contact_loss", "-", "mechanical sub-steps of this period (of the "
+                            "integrator in use) with a mesh inside its backlash", kind="i")
 R_TH_E = RECORD.add("theta_e", "rad", "sampled electrical angle")
 R_ID_REF = RECORD.add("i_d_ref", "A", "d current reference")
 R_IQ_REF = RECORD.add("i_q_ref", "A", "q current reference")
@@ -201,7 +203,7 @@ M_EA = MESH.add("e_a", "m", "transmission-error amplitude")
 M_CPHI = MESH.add("cos_phi", "-", "cos of the stiffness phase")
 M_SPHI = MESH.add("sin_phi", "-", "sin of the stiffness phase")
 M_B = MESH.add("b", "m", "half backlash")
-M_NX = MESH.add("n_x", "-", "line-of-action direction (force on the driven gear), x")
+M_NX = MESH.add("n_x", "-", "drive-flank line of action (force on the driven gear), x")
 M_NY = MESH.add("n_y", "-", "line-of-action direction, y")
 M_NZ = MESH.add("n_z", "-", "line-of-action direction, z")
 M_CPHI0 = MESH.add("cos_phi0", "-", "cos of the TE phase")
@@ -251,7 +253,29 @@ P_MESH2 = PARAMS.add("mesh2", "-", "stage-2 mesh", sub=MESH)
 P_IABORT = PARAMS.add("i_abort", "A", "current magnitude that counts as physical failure")
 P_NSUB = PARAMS.add("n_sub", "-", "mechanical sub-steps per control period (T_s / dt, "
                     "validated by the simulator)", kind="i")
+P_NSUB_E = PARAMS.add("n_sub_e", "-", "electrical RK4 steps per control period of the multirate "
+                      "integrator", kind="i")
+P_NSUB_M = PARAMS.add("n_sub_m", "-", "mechanical velocity-Verlet steps per control period of the "
+                      "multirate integrator (a multiple of n_sub_e)", kind="i")
+P_INTEGRATOR = PARAMS.add("integrator", "-", "INTEGRATORS code of the scheme", kind="i")
+P_IMAX = PARAMS.add("i_max", "A", "current limit of the reference law")
+P_UREF = PARAMS.add("u_ref", "V", "steady-state voltage available to the references (field "
+                    "weakening limit)")
+P_EINV = PARAMS.add("e_inv", "V", "mean inverter error at large current (4 du / pi)")
+P_FW = PARAMS.add("field_weakening", "-", "1: field weakening beyond the voltage limit",
+                  kind="i")
+P_MTPA = PARAMS.add("mtpa", "-", "1: MTPA references below the voltage limit; 0: i_d = 0",
+                    kind="i")
+P_NC1 = PARAMS.add("n_coast1", "-", "coast-flank line of action of stage 1 (x, y, z), force "
+                   "on the driven gear", 3)
+P_NC2 = PARAMS.add("n_coast2", "-", "coast-flank line of action of stage 2", 3)
 N_PARAMS = PARAMS.size
+
+# Integration schemes (IEDSParams.lower(integrator=...), Simulator(integrator=...)): the
+# multirate default (electrical RK4 at 2 dt, mechanics velocity Verlet at 2 dt / 3) and the
+# monolithic RK4 on all 36 states at dt (the reference).
+INTEGRATORS = {"multirate": 0, "rk4": 1}
+I_MULTIRATE, I_RK4 = INTEGRATORS["multirate"], INTEGRATORS["rk4"]
 
 # Shaft and torsional DOF each gear sits on: (theta index, planar shaft index)
 MESH1_P, MESH1_G = 1, 2  # gear 1 (shaft 1) drives gear 2 (shaft 2)
