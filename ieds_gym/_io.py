@@ -150,11 +150,13 @@ PICKLE_SUFFIXES = (".zip", ".pkl", ".pickle")
 def untrusted_message(path: str | Path) -> str:
     """Why a pickle-bearing model file is refused, and the safe route."""
     p = Path(path)
+    model = str(p) if p.suffix == ".zip" else "MODEL.zip"
+    beside = "" if p.suffix == ".zip" else f" (the SB3 archive {p.name} belongs to)"
     return (f"{p}: {p.suffix} model files (stable-baselines3 archives, VecNormalize pickles) can "
             "run arbitrary code when loaded, so they are refused by default. Safe route: on "
-            f"the machine that trained it, run 'ieds-gym export {p} --out DIR' and pass DIR "
-            "(plain arrays and JSON, loaded without pickle). If you trust this file, pass "
-            "--trust-pickle (trust_pickle=True)")
+            f"the machine that trained it, run 'ieds-gym export {model} --out DIR'{beside} and "
+            "pass DIR (plain arrays and JSON, loaded without pickle). If you trust this file, "
+            "pass --trust-pickle (trust_pickle=True)")
 
 
 # ------------------------------------------------------------------------- manifest ---

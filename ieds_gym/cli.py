@@ -149,6 +149,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     write_json(path / f"evaluate_{spec.name}_{entry.name}.json", out, indent=1)
     write_manifest(path, exclude=["cache"])
     print(f"saved {path}/evaluate_{spec.name}_{entry.name}.json")
+    if cache is not None:
+        print(f"cache {cache.directory}/: {cache.hits} seed results reused, {cache.misses} "
+              "computed (--no-cache recomputes all)")
     return 0
 
 

@@ -173,6 +173,7 @@ def test_cli_no_cache_recomputes(tmp_path, tiny_suite):
     mtime = rows[0].stat().st_mtime_ns
     assert main(argv) == 0
     assert rows[0].stat().st_mtime_ns == mtime  # read, not rewritten
+    assert (tmp_path / "evaluate_none_condition1.json").read_bytes() == first
     rows[0].write_text(rows[0].read_text().replace('"Te_pp": ', '"Te_pp": 1'))  # a poisoned row
     assert main(argv) == 0
     assert (tmp_path / "evaluate_none_condition1.json").read_bytes() != first  # it was used

@@ -190,7 +190,7 @@ class ResultsCache:
         write_json(path, {"key": key, "policy": spec.name, "entry": entry.name,
                           "seed": seed, "env_id": env_id, "package_version": __version__,
                           "suite_version": SUITE_VERSION, "trace": trace is not None,
-                          "row": row}, indent=1, sort_keys=True)
+                          "row": row}, indent=1)  # the row's key order kept: callers print it
 
     def rows(self, compute: Callable[..., list[dict[str, Any]]], spec: PolicySpec,
              entry: SuiteEntry, seeds: Sequence[int], env_id: str,
