@@ -40,6 +40,9 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from ieds_gym._cli_args import positive_int
+from ieds_gym._cli_args import seed as seed_arg
+
 from .config import AgentConfig, ConfigError, load_config
 from .policy_io import export_policy
 
@@ -57,11 +60,11 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
                         help="registered env id (default: %(default)s)")
     parser.add_argument("--config", default=None,
                         help="TOML config (default: agents/configs/<Name>-v0.toml of --env)")
-    parser.add_argument("--timesteps", type=int, default=None,
+    parser.add_argument("--timesteps", type=positive_int, default=None,
                         help="total agent steps over all lanes (default: the config's)")
-    parser.add_argument("--n-envs", type=int, default=None,
+    parser.add_argument("--n-envs", type=positive_int, default=None,
                         help="parallel drives in the batch (default: the config's)")
-    parser.add_argument("--seed", type=int, default=None,
+    parser.add_argument("--seed", type=seed_arg, default=None,
                         help="training seed (default: the config's first seed)")
     parser.add_argument("--out", default=None,
                         help="output directory (default: runs/<Name>-v0_seed<S>)")

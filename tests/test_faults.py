@@ -322,16 +322,18 @@ def test_export_converts_an_sb3_run_into_the_safe_format(sb3_run, tmp_path, caps
     (["simulate", "--seed", "-1"], "argument --seed: invalid seed value: '-1'"),
     (["simulate", "--speed-rpm", "nan"], "argument --speed-rpm: invalid number value: 'nan'"),
     (["simulate", "--torque-nm", "ten"], "argument --torque-nm: invalid number value"),
+    (["train", "--seed", "-3"], "argument --seed: invalid seed value: '-3'"),
+    (["train", "--timesteps", "0"], "argument --timesteps: invalid count value: '0'"),
+    (["train", "--n-envs", "2.5"], "argument --n-envs: invalid count value: '2.5'"),
 ])
-def test_bad_numbers_are_argparse_errors_before_any_work(argv, message, capsys):
-    t0 = time.perf_counter()
+def test_bad_numbers_are_argparse_errors_before_any_work(argv, message, capsys, tmp_path):
     with pytest.raises(SystemExit) as e:
-        main(argv)
+        main([*argv, "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert e.value.code == 2
     assert err.startswith("usage: ieds-gym ") and f"error: {message}" in err
     assert "Traceback" not in err
-    assert time.perf_counter() - t0 < 5  # nothing ran
+    assert not (tmp_path / "out").exists()  # nothing ran
 
 
 def test_bad_seed_through_the_installed_command_has_no_traceback():
