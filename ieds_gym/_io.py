@@ -41,7 +41,8 @@ os.umask(_UMASK)
 
 def _open_for_write(path: Path) -> IO[bytes]:
     """The one place a temporary output file is opened (tests replace it to simulate a full
-    disk)."""
+    disk).
+    """
     return open(path, "wb")  # noqa: SIM115 -- closed by atomic_open
 
 
@@ -133,7 +134,8 @@ def save_npz(path: str | Path, *, compressed: bool = False, **arrays: Any) -> Pa
 
 def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
     """``fig.savefig(path, **savefig_kwargs)`` written atomically; the format comes from the
-    suffix unless ``format`` is given."""
+    suffix unless ``format`` is given.
+    """
     p = Path(path)
     savefig_kwargs.setdefault("format", p.suffix.lstrip(".") or "png")
     with atomic_open(p) as f:
@@ -189,7 +191,8 @@ def _listed_files(directory: Path, exclude: Iterable[str]) -> list[Path]:
 def write_manifest(directory: str | Path, exclude: Iterable[str] = ()) -> Path:
     """Write ``directory/SHA256SUMS``: the SHA-256 and relative path of every file below
     ``directory`` (sorted; the manifest itself, temporary files and the top-level names in
-    ``exclude`` left out), in ``sha256sum``'s format. Returns the manifest's path."""
+    ``exclude`` left out), in ``sha256sum``'s format. Returns the manifest's path.
+    """
     d = Path(directory)
     lines = [f"{sha256_file(p)}  {p.relative_to(d).as_posix()}\n"
              for p in _listed_files(d, exclude)]

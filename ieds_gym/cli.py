@@ -164,7 +164,8 @@ def cmd_train(argv: list[str]) -> int:
 
 def cmd_export(argv: list[str]) -> int:
     """``ieds-gym export MODEL.zip --out DIR``: the registered exporter parses its own
-    options (it imports stable-baselines3 and torch)."""
+    options (it imports stable-baselines3 and torch).
+    """
     from .evaluation import registry
 
     return registry.exporter()(argv)

@@ -74,7 +74,7 @@ def test_mtpa_matches_brute_force_minimum_current():
         assert ok and i_d < 0.0
         assert _torque(P, i_d, i_q) == pytest.approx(t, rel=1e-9)
 
-        def current_for(angle):  # |i| that gives torque t at the angle of i from the q axis
+        def current_for(angle, t=t):  # |i| that gives torque t at the angle of i from the q axis
             s, c = math.sin(angle), math.cos(angle)
             k = 1.5 * m.pole_pairs
             a, b = k * (m.L_d - m.L_q) * (-s) * c, k * m.psi_f * c  # T = a i^2 + b i

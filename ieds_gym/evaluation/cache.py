@@ -46,7 +46,8 @@ _PLAIN = (str, int, float, bool, type(None))
 @functools.cache
 def code_digest(package: str) -> str:
     """SHA-256 over the ``.py`` files of an imported top-level package (or single module),
-    sorted by relative path; "" when it has no source file (built-ins, ``__main__``)."""
+    sorted by relative path; "" when it has no source file (built-ins, ``__main__``).
+    """
     mod = sys.modules.get(package)
     origin = getattr(mod, "__file__", None)
     if not origin or package == "__main__":
@@ -71,7 +72,8 @@ def _files_digest(path: Path) -> str:
 
 def _referenced(make: Callable[..., Any]) -> list[Any]:
     """What a factory holds: a partial's function and arguments, a function's default
-    arguments and closure cells (one level)."""
+    arguments and closure cells (one level).
+    """
     out: list[Any] = []
     if isinstance(make, functools.partial):
         out += [make.func, *make.args, *make.keywords.values()]
@@ -235,7 +237,8 @@ def run_cell(compute: Callable[..., list[dict[str, Any]]], cache: ResultsCache |
              **kwargs: Any) -> list[dict[str, Any]]:
     """One leaderboard cell: ``compute`` through ``cache`` (None: no cache); a
     :class:`PolicyError` (the policy raised, returned NaN or a wrong shape) marks the cell
-    failed with the reason instead of stopping the run."""
+    failed with the reason instead of stopping the run.
+    """
     try:
         if cache is None:
             return compute(spec, entry, seeds, env_id, **kwargs)

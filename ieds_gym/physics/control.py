@@ -21,8 +21,11 @@ from .motor import SQRT3, inv_clarke, inv_park, sample_currents, torque
 
 @njit(cache=True, inline="always")
 def _measure(x, p):
-    """What the drive samples at state x: electrical angle, speed, sin/cos, true phase
-    currents and the sensed (offset-corrupted) d-q currents."""
+    """What the drive samples at state x.
+
+    The electrical angle, speed, sin/cos, true phase currents and the sensed
+    (offset-corrupted) d-q currents.
+    """
     th_e = p[L.P_POLE_PAIRS] * x[L.X_TH0]
     w_m = x[L.X_OM0]
     s = math.sin(th_e)
@@ -37,7 +40,8 @@ def _measure(x, p):
 def _speed_pi(c, p, w_m: float):
     """Speed PI in torque units with a clamped integrator (anti-windup), plus the vehicle's
     torque demand fed forward (``C_TFF``, zero unless a scenario sets it): the updated
-    integrator and the torque reference, N·m. Pure: the caller decides whether to store."""
+    integrator and the torque reference, N·m. Pure: the caller decides whether to store.
+    """
     tmax = p[L.P_TMAX]
     e_w = c[L.C_WREF] - w_m
     iw = min(max(c[L.C_INT_W] + p[L.P_KIW] * p[L.P_TS] * e_w, -tmax), tmax)
@@ -49,7 +53,8 @@ def steady_voltage_dq(i_d: float, i_q: float, w_e: float, p):
     """d-q voltage (V) the drive must command to hold the currents (i_d, i_q) at electrical
     speed w_e in steady state (eq. 3-5 without the derivatives), including the mean inverter
     error, which opposes the current vector with the fundamental 4 du / pi of the per-phase
-    square wave, smoothed like the tanh sign over i_threshold."""
+    square wave, smoothed like the tanh sign over i_threshold.
+    """
     g = p[L.P_EINV] / math.sqrt(i_d * i_d + i_q * i_q + p[L.P_ITH] * p[L.P_ITH])
     u_d = p[L.P_RS] * i_d - w_e * p[L.P_LQ] * i_q + g * i_d
     u_q = p[L.P_RS] * i_q + w_e * (p[L.P_LD] * i_d + p[L.P_PSI]) + g * i_q
@@ -64,7 +69,7 @@ def _voltage_sq(i_d: float, i_q: float, w_e: float, p) -> float:
 
 @njit(cache=True, inline="always")
 def _iq_for_torque(t_ref: float, i_d: float, p) -> float:
-    """q current (A) that gives torque t_ref with d current i_d (eq. 6 solved for i_q)."""
+    """Q current (A) that gives torque t_ref with d current i_d (eq. 6 solved for i_q)."""
     return t_ref / (1.5 * p[L.P_POLE_PAIRS] * (p[L.P_PSI] + (p[L.P_LD] - p[L.P_LQ]) * i_d))
 
 
@@ -73,7 +78,8 @@ def _mtpa(t_ref: float, p):
     """Maximum-torque-per-ampere currents (A) for torque t_ref: on the MTPA curve
     i_d = 2 dL i_q^2 / (psi + sqrt(psi^2 + 4 dL^2 i_q^2)), dL = L_d - L_q (dT/d(angle) = 0 at
     fixed |i|), with i_q found by bisection on the torque (monotone in |i_q|, at most
-    t_ref / K_t since the reluctance torque helps)."""
+    t_ref / K_t since the reluctance torque helps).
+    """
     psi = p[L.P_PSI]
     dl = p[L.P_LD] - p[L.P_LQ]
     k = 1.5 * p[L.P_POLE_PAIRS]
@@ -93,7 +99,8 @@ def _mtpa(t_ref: float, p):
 @njit(cache=True)
 def _least_voltage_id(t_ref: float, w_e: float, a: float, b: float, p) -> float:
     """The d current in [a, b] (A) at which torque t_ref needs the least steady voltage
-    (golden-section search; the voltage is unimodal in i_d there)."""
+    (golden-section search; the voltage is unimodal in i_d there).
+    """
     g = 0.5 * (math.sqrt(5.0) - 1.0)
     c = b - g * (b - a)
     d = a + g * (b - a)
@@ -164,9 +171,10 @@ def current_references(t_ref: float, w_e: float, p):
 
 @njit(cache=True)
 def sample_into(x, c, p) -> None:
-    """Write what the controller measures at state x into ``c`` (C_ID_M .. C_TE_EST, C_TH_E,
-    C_W_M) and the current references the speed PI will produce from it, without updating any
-    integrator. Called at the end of every period, so ``c`` always holds the sample the next
+    """Write what the controller measures at state x into ``c``, without updating integrators.
+
+    That is C_ID_M .. C_TE_EST, C_TH_E, C_W_M and the current references the speed PI will
+    produce from them. Called at the end of every period, so ``c`` always holds the sample the next
     control update will use: the observation an agent acts on has the same one-period delay to
     the inverter as the current PI.
     """
@@ -195,7 +203,8 @@ def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
         x: continuous state (36,).
         c: controller state (N_CTRL,), updated in place.
         p: parameter vector.
-        comp_d, comp_q: harmonic compensation voltage added to the d and q loop outputs, V.
+        comp_d: harmonic compensation voltage added to the d loop output, V.
+        comp_q: the same on q, V.
     """
     th_e, w_m, s, co, _ia, _ib, _ic, id_m, iq_m = _measure(x, p)
     w_e = p[L.P_POLE_PAIRS] * w_m

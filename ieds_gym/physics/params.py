@@ -63,7 +63,8 @@ class MotorParams:
     @property
     def i_max(self) -> float:
         """Current limit of the drive, A: the current vector magnitude of the peak torque at
-        i_d = 0 (the inverter's rating follows the peak torque)."""
+        i_d = 0 (the inverter's rating follows the peak torque).
+        """
         return self.i_peak
 
 
@@ -209,6 +210,7 @@ class GearStageParams:
 
     @property
     def beta(self) -> float:
+        """Helix angle, rad."""
         return math.radians(self.beta_deg)
 
     @property
@@ -223,6 +225,7 @@ class GearStageParams:
 
     @property
     def r_g(self) -> float:
+        """Reference radius of the gear, m."""
         return self.m_n * self.z_g / (2.0 * math.cos(self.beta))
 
     @property
@@ -232,6 +235,7 @@ class GearStageParams:
 
     @property
     def r_bg(self) -> float:
+        """Base radius of the gear, m."""
         return self.r_g * math.cos(self.alpha_t)
 
     @property
@@ -296,9 +300,12 @@ class IEDSParams:
 
     @property
     def current_pi_gains(self) -> tuple[float, float, float, float]:
-        """The drive's d-q current-PI gains ``(K_p,d, K_p,q, K_i,d, K_i,q)`` [V/A, V/A, V/(A·s),
-        V/(A·s)]: ``K_p = w_c L``, ``K_i = w_c R_s``, ``w_c = 2 pi current_bandwidth_hz``
-        (docs/MODEL.md §2). The one formula, for the kernels, the baselines and their models."""
+        """The drive's d-q current-PI gains ``(K_p,d, K_p,q, K_i,d, K_i,q)``.
+
+        Units V/A, V/A, V/(A·s), V/(A·s): ``K_p = w_c L``, ``K_i = w_c R_s``,
+        ``w_c = 2 pi current_bandwidth_hz`` (docs/MODEL.md §2). The one formula, for the
+        kernels, the baselines and their models.
+        """
         m = self.motor
         wc = 2.0 * math.pi * self.control.current_bandwidth_hz
         return wc * m.L_d, wc * m.L_q, wc * m.R_s, wc * m.R_s
@@ -313,6 +320,7 @@ class IEDSParams:
         return with_overrides(self, overrides)
 
     def as_dict(self) -> dict[str, dict[str, float]]:
+        """Every group's fields as nested dicts (for JSON summaries)."""
         return dataclasses.asdict(self)
 
     def lower(self, dt: float, integrator: str = "multirate") -> np.ndarray:
@@ -427,7 +435,8 @@ def substeps(T_s: float, dt: float) -> int:
 def multirate_steps(n_sub: int) -> tuple[int, int]:
     """(electrical RK4 steps, mechanical velocity-Verlet steps) per control period of the
     multirate integrator for n_sub RK4 steps of dt: electrical steps of 2 dt spanning three
-    mechanical steps of 2 dt / 3 (for odd n_sub: dt and two of dt / 2)."""
+    mechanical steps of 2 dt / 3 (for odd n_sub: dt and two of dt / 2).
+    """
     if n_sub % 2 == 0:
         return n_sub // 2, 3 * n_sub // 2
     return n_sub, 2 * n_sub

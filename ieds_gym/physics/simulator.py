@@ -54,6 +54,9 @@ def steady_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: floa
     it is within the drive's voltage and current limits.
 
     Args:
+        params: the drive.
+        speed_rpm: rotor speed, rpm.
+        torque_nm: motor torque, N·m.
         p: ``params.lower(...)``, to save re-lowering in loops.
     """
     if p is None:
@@ -112,7 +115,8 @@ def check_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float
 def max_torque_at_speed(params: IEDSParams, speed_rpm: float,
                         p: np.ndarray | None = None) -> float | None:
     """Largest steady motor torque (N·m) the drive reaches at this speed within its voltage and
-    current limits (bisection on the reference law), or None if not even zero torque."""
+    current limits (bisection on the reference law), or None if not even zero torque.
+    """
     if p is None:
         p = params.lower(params.control.T_s)
     if not steady_operating_point(params, speed_rpm, 0.0, p)[3]:
@@ -135,6 +139,7 @@ class RunResult:
 
     @property
     def ok(self) -> bool:
+        """The run ended with status ST_OK."""
         return self.status == L.ST_OK
 
 
@@ -175,6 +180,7 @@ class Simulator:
 
     @property
     def time(self) -> float:
+        """Scenario time of the next control period, s."""
         return self.c[L.C_K] * self.T_s
 
     def run(self, n_periods: int, comp: np.ndarray | None = None,
