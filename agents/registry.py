@@ -46,13 +46,14 @@ def policies() -> list[PolicySpec]:
     return out
 
 
-def load_model(path: Path) -> PolicySpec:
-    """A user's saved model (a shipped-format directory or an SB3 archive) as a PolicySpec.
+def load_model(path: Path, *, trust_pickle: bool = False) -> PolicySpec:
+    """A user's saved model (a shipped-format directory, or with ``trust_pickle`` an SB3
+    archive) as a PolicySpec.
 
     Raises:
         PolicyError: a residual agent (evaluate it through the registry or wrap it).
     """
-    pol = load_policy(path)
+    pol = load_policy(path, trust_pickle=trust_pickle)
     kw = getattr(pol, "interface_kwargs", None)
     if getattr(pol, "config", {}).get("residual"):
         raise PolicyError(f"--policy {str(path)!r} is a residual agent: evaluate it through "

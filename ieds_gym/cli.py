@@ -11,6 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from ._cli_args import finite_float, positive_float, seed
 from .physics.params import ParameterError
 
 
@@ -36,6 +37,7 @@ def _build_scenario(args: argparse.Namespace):
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``ieds-gym simulate``: one scenario, optionally with a registered controller."""
+    from ._io import write_manifest
     from .analysis.simulate import format_table, paper_comparison, run_scenario, save_run
     from .evaluation import registry
 
@@ -53,6 +55,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         comp_dir = out / "before_after"
         comp_dir.mkdir(exist_ok=True)
         plot_run(result, comp_dir, before=before)
+        write_manifest(out)  # again, with before_after/
     s = result.summary
     print(f"scenario {sc.name}: {sc.description or ''}")
     print(f"dt = {args.dt:g} s, duration = {sc.duration:g} s, wall = {s['wall_s']:.2f} s "
@@ -88,34 +91,46 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
     seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
     entries = get_entries(args.scenarios, quick=args.quick)
-    specs = registry.select(args.policies, args.user_policy or ())
-    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet)
+    specs = registry.select(args.policies, args.user_policy or (), trust_pickle=args.trust_pickle)
     from pathlib import Path
+
+    from .evaluation.cache import ResultsCache
+
+    cache = None if args.no_cache else ResultsCache(Path(args.out) / "cache")
+    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet, cache=cache)
 
     md = (Path(args.out) / "leaderboard.md").read_text()
     print(md.split("## Te peak-to-peak reduction")[0] if not args.full else md)
     print(f"{len(specs)} policies x {len(entries)} entries x {len(seeds)} seeds in "
           f"{res['meta']['wall_s']:.0f} s; tables and figures in {args.out}/")
+    if cache is not None:
+        print(f"cache {cache.directory}/: {cache.hits} seed results reused, {cache.misses} "
+              "computed (--no-cache recomputes all)")
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """``ieds-gym evaluate``: one policy's metrics on one suite entry."""
-    import json
+    from functools import partial
     from pathlib import Path
 
+    from ._io import write_json, write_manifest
     from .evaluation import registry
+    from .evaluation.cache import ResultsCache
     from .evaluation.evaluator import add_paired_metrics, evaluate_entry
+    from .evaluation.report import ENV_ID
     from .evaluation.stats import mean_ci
     from .evaluation.suite import EVAL_SEEDS, get_entries
 
     specs = {s.name: s for s in registry.policies()}
-    spec = specs.get(args.policy) or registry.user_policy(args.policy)
+    spec = specs.get(args.policy) or registry.user_policy(args.policy, args.trust_pickle)
     entry = get_entries([args.scenario])[0]
     seeds = args.seeds or EVAL_SEEDS[:3]
-    rows = {spec.name: evaluate_entry(spec, entry, seeds)}
+    cache = None if args.no_cache else ResultsCache(Path(args.out) / "cache")
+    run = evaluate_entry if cache is None else partial(cache.rows, evaluate_entry)
+    rows = {spec.name: run(spec, entry, seeds, ENV_ID)}
     if spec.name != "none":
-        rows["none"] = evaluate_entry(specs["none"], entry, seeds)
+        rows["none"] = run(specs["none"], entry, seeds, ENV_ID)
     add_paired_metrics(rows)
     out = {"policy": spec.name, "scenario": entry.name, "seeds": list(seeds),
            "per_seed": rows[spec.name], "summary": {}}
@@ -131,9 +146,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if n_div:
         print(f"  diverged on {n_div} seed(s): {[r['reason'] for r in rows[spec.name]]}")
     path = Path(args.out)
-    path.mkdir(parents=True, exist_ok=True)
-    (path / f"evaluate_{spec.name}_{entry.name}.json").write_text(json.dumps(out, indent=1))
+    write_json(path / f"evaluate_{spec.name}_{entry.name}.json", out, indent=1)
+    write_manifest(path, exclude=["cache"])
     print(f"saved {path}/evaluate_{spec.name}_{entry.name}.json")
+    if cache is not None:
+        print(f"cache {cache.directory}/: {cache.hits} seed results reused, {cache.misses} "
+              "computed (--no-cache recomputes all)")
     return 0
 
 
@@ -144,6 +162,15 @@ def cmd_train(argv: list[str]) -> int:
     return registry.trainer()(argv)
 
 
+def cmd_export(argv: list[str]) -> int:
+    """``ieds-gym export MODEL.zip --out DIR``: the registered exporter parses its own
+    options (it imports stable-baselines3 and torch).
+    """
+    from .evaluation import registry
+
+    return registry.exporter()(argv)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ieds-gym`` argument parser (``train`` parses its own options)."""
     ap = argparse.ArgumentParser(prog="ieds-gym", description=(__doc__ or "").splitlines()[0])
@@ -152,12 +179,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--scenario", default="condition1",
                     choices=["condition1", "condition2", "condition2_differential",
                              "sensor_offset", "op"])
-    sp.add_argument("--speed-rpm", type=float, default=None)
-    sp.add_argument("--torque-nm", type=float, default=None, help="motor-side load torque")
-    sp.add_argument("--duration", type=float, default=None, help="simulated time [s]")
-    sp.add_argument("--dt", type=float, default=10e-6, help="integration step [s]")
-    sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--offset-a", type=float, default=None,
+    sp.add_argument("--speed-rpm", type=finite_float, default=None)
+    sp.add_argument("--torque-nm", type=finite_float, default=None, help="motor-side load torque")
+    sp.add_argument("--duration", type=positive_float, default=None, help="simulated time [s]")
+    sp.add_argument("--dt", type=positive_float, default=10e-6, help="integration step [s]")
+    sp.add_argument("--seed", type=seed, default=0)
+    sp.add_argument("--offset-a", type=finite_float, default=None,
                     help="sensor_offset scenario: phase-A sensor offset [A]")
     sp.add_argument("--controller", default="none",
                     help="a registered classical policy, e.g. qpmr, ffhc, qpmr_ffhc "
@@ -171,13 +198,17 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--out", default="out/leaderboard")
     lb.add_argument("--quick", action="store_true",
                     help="reduced suite (5 entries, 3 seeds): minutes on a laptop")
-    lb.add_argument("--seeds", type=int, nargs="+", default=None)
+    lb.add_argument("--seeds", type=seed, nargs="+", default=None)
     lb.add_argument("--scenarios", nargs="+", default=None, help="suite entries (default all)")
     lb.add_argument("--policies", nargs="+", default=None,
                     help="built-in policies to include (none and qpmr_ffhc are always in)")
     lb.add_argument("--user-policy", action="append", default=None,
                     help="module:object or a saved model path; repeatable")
     lb.add_argument("--full", action="store_true", help="print every table")
+    lb.add_argument("--no-cache", action="store_true",
+                    help="recompute every cell (default: reuse OUT/cache, fill it as cells end)")
+    lb.add_argument("--trust-pickle", action="store_true",
+                    help="allow --user-policy .zip models (they can run code when loaded)")
     lb.add_argument("--quiet", action="store_true")
     lb.set_defaults(func=cmd_leaderboard)
 
@@ -191,9 +222,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", required=True,
                     help="built-in name, module:object, or a saved model path")
     ev.add_argument("--scenario", default="condition1")
-    ev.add_argument("--seeds", type=int, nargs="+", default=None)
+    ev.add_argument("--seeds", type=seed, nargs="+", default=None)
     ev.add_argument("--out", default="out/evaluate")
+    ev.add_argument("--no-cache", action="store_true", help="recompute (default: reuse OUT/cache)")
+    ev.add_argument("--trust-pickle", action="store_true",
+                    help="allow a .zip model (it can run code when loaded)")
     ev.set_defaults(func=cmd_evaluate)
+
+    ex = sub.add_parser("export", add_help=False,  # its own parser, like train
+                        help="convert an SB3 .zip (+ VecNormalize) into the safe policy format")
+    ex.set_defaults(func=lambda args: cmd_export([]))
     return ap
 
 
@@ -202,12 +240,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["train"]:  # its own parser (see build_parser)
         return cmd_train(argv[1:])
+    if argv[:1] == ["export"]:
+        return cmd_export(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except (ParameterError, ValueError, FileNotFoundError) as e:
         print(f"ieds-gym: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a full disk, no permission: outputs are written atomically
+        print(f"ieds-gym: error: {e}; files written before are intact and finished results "
+              "are cached: fix the cause and run the same command again", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

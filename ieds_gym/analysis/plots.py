@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._io import save_figure
 from . import metrics
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -117,7 +118,7 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
         # fixed margins: tight_layout would draw every figure twice
         fig.subplots_adjust(left=0.09, right=0.98, bottom=0.5 / (2.6 * len(keys)),
                             top=1.0 - 0.45 / (2.6 * len(keys)), wspace=0.25, hspace=0.55)
-        fig.savefig(out / fname, dpi=90)
+        save_figure(fig, out / fname, dpi=90)
         plt.close(fig)
 
     panel("te.png", ["Te"], "N·m", "Electromagnetic torque (cf. paper Fig. 10 / 20)")
@@ -143,5 +144,5 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
     axes[2].set_ylabel("speed [rpm]")
     axes[2].set_xlabel("t [s]")
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.98, hspace=0.15)
-    fig.savefig(out / "overview.png", dpi=90)
+    save_figure(fig, out / "overview.png", dpi=90)
     plt.close(fig)

@@ -170,8 +170,16 @@ def rollout(policy: Any, env_kwargs: Mapping[str, Any] | None, seeds: Sequence[i
     state = None
     start = np.ones(n, bool)
     for k in range(steps):
-        act, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
-        obs, _, term, trunc, info = venv.step(_check_action(name, act, n, dim))
+        try:
+            act, state = policy.predict(obs, state=state, episode_start=start,
+                                        deterministic=True)
+            a = _check_action(name, act, n, dim)
+        except PolicyError as e:
+            raise PolicyError(f"{e} at agent step {k} of {steps}") from None
+        except Exception as e:  # the policy's own fault: the leaderboard marks the cell failed
+            raise PolicyError(f"policy {name!r} raised {type(e).__name__}: {e} at agent step "
+                              f"{k} of {steps}") from e
+        obs, _, term, trunc, info = venv.step(a)
         start = np.zeros(n, bool)
         rec[:, k * ap:(k + 1) * ap] = info["records"]
         lengths[alive] += ap

@@ -69,7 +69,12 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     kwargs = {"reward_mode": ENV_IDS[env_id], "scenario": entry.scenario,
               "episode_duration": entry.episode_duration,
               "domain_randomization": entry.randomization, **spec.env_kwargs}
-    return rollout(spec.make(), kwargs, seeds, name=spec.name)
+    try:
+        policy = spec.make()
+    except Exception as e:  # a submission's factory
+        raise PolicyError(f"policy {spec.name!r}: making it raised {type(e).__name__}: {e}") \
+            from e
+    return rollout(policy, kwargs, seeds, name=spec.name)
 
 
 def leaderboard_row(summary: dict[str, Any]) -> dict[str, float]:
@@ -130,7 +135,7 @@ def add_paired_metrics(rows: dict[str, list[dict[str, Any]]], none: str = "none"
     for rs in rows.values():
         for r in rs:
             b = base.get(r["seed"])
-            if r["diverged"] or b is None or b["diverged"]:
+            if r["diverged"] or r.get("failed") or b is None or b["diverged"] or b.get("failed"):
                 continue
             r["Te_pp_reduction_pct"] = metrics.reduction_pct(b["Te_pp"], r["Te_pp"])
             f = ref.get(r["seed"])

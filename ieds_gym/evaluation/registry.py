@@ -7,10 +7,13 @@ user's own). They register into it through package entry points, read with
 * group :data:`POLICIES` (``"ieds_gym.policies"``): a zero-argument callable returning an
   iterable of :class:`~ieds_gym.evaluation.evaluator.PolicySpec`; the entry point's name is the
   provider's name;
-* group :data:`LOADERS` (``"ieds_gym.policy_loaders"``): a callable ``(path) -> PolicySpec |
-  None`` that turns a saved model on disk into a spec (None: not its format);
+* group :data:`LOADERS` (``"ieds_gym.policy_loaders"``): a callable ``(path, *,
+  trust_pickle=False) -> PolicySpec | None`` that turns a saved model on disk into a spec
+  (None: not its format); files that may hold pickles are refused before any loader sees
+  them unless ``trust_pickle``;
 * group :data:`TRAINERS` (``"ieds_gym.trainers"``): a callable ``(argv: list[str]) -> int``,
   the ``ieds-gym train`` command (its own argument parser);
+* group :data:`EXPORTERS` (``"ieds_gym.exporters"``): likewise, ``ieds-gym export``;
 * group :data:`RUNNERS` (``"ieds_gym.runners"``): ``closed_loop(scenario, name, dt, seed,
   progress) -> (with, without)``, the closed-loop run of ``ieds-gym simulate --controller``.
 
@@ -33,11 +36,13 @@ from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import Any
 
+from .._io import PICKLE_SUFFIXES, untrusted_message
 from .evaluator import PolicyError, PolicySpec, ZeroPolicy
 
 POLICIES = "ieds_gym.policies"
 LOADERS = "ieds_gym.policy_loaders"
 TRAINERS = "ieds_gym.trainers"
+EXPORTERS = "ieds_gym.exporters"
 RUNNERS = "ieds_gym.runners"
 #: Policies every leaderboard holds: the zero and the reference of the normalised score.
 REQUIRED: tuple[str, ...] = ("none", "qpmr_ffhc")
@@ -107,13 +112,15 @@ def get_policy(name: str, kinds: Sequence[str] | None = None) -> PolicySpec:
     return specs[name]
 
 
-def select(names: Sequence[str] | None = None, users: Sequence[str] = ()) -> list[PolicySpec]:
+def select(names: Sequence[str] | None = None, users: Sequence[str] = (),
+           trust_pickle: bool = False) -> list[PolicySpec]:
     """The leaderboard's policies.
 
     Args:
         names: the registered policies to include (all when None); :data:`REQUIRED` are
             always in.
         users: references for :func:`user_policy`, appended after the registered ones.
+        trust_pickle: let ``users`` name model files that may hold pickles.
     """
     specs = policies()
     if names:
@@ -124,23 +131,27 @@ def select(names: Sequence[str] | None = None, users: Sequence[str] = ()) -> lis
                               "--user-policy module:object or a model path for others)")
         keep = set(names) | set(REQUIRED)
         specs = [s for s in specs if s.name in keep]
-    return specs + [user_policy(u) for u in users]
+    return specs + [user_policy(u, trust_pickle) for u in users]
 
 
-def user_policy(ref: str) -> PolicySpec:
+def user_policy(ref: str, trust_pickle: bool = False) -> PolicySpec:
     """A PolicySpec from ``module:object`` or a saved model path.
 
     ``module:object`` is an object with ``predict``, or a zero-argument factory/class returning
     one, with an optional ``env_kwargs`` attribute; a path is handed to the registered loaders
-    (group :data:`LOADERS`).
+    (group :data:`LOADERS`). A ``module:object`` is code by design (it runs when imported); a
+    model file that may hold pickles (:data:`~ieds_gym._io.PICKLE_SUFFIXES`) could run code
+    too and is refused unless ``trust_pickle``.
 
     Raises:
-        PolicyError: nothing importable or loadable under ``ref``.
+        PolicyError: nothing importable or loadable under ``ref``, or an untrusted pickle.
     """
     path = Path(ref)
     if path.exists():
+        if path.suffix in PICKLE_SUFFIXES and not trust_pickle:
+            raise PolicyError(untrusted_message(path))
         for ep in _entry_points(LOADERS):
-            spec = _load(ep)(path)
+            spec = _load(ep)(path, trust_pickle=trust_pickle)
             if spec is not None:
                 return spec
         raise PolicyError(f"--policy {ref!r}: no registered loader (entry-point group "
@@ -182,10 +193,16 @@ def trainer(name: str | None = None) -> Callable[[list[str]], int]:
     return _one(TRAINERS, name, "trainer")
 
 
+def exporter(name: str | None = None) -> Callable[[list[str]], int]:
+    """The ``ieds-gym export`` command registered under ``name`` (the first one when None)."""
+    return _one(EXPORTERS, name, "exporter")
+
+
 def runner(name: str = "closed_loop") -> Callable[..., Any]:
     """The closed-loop runner of ``ieds-gym simulate --controller``."""
     return _one(RUNNERS, name, "closed-loop runner")
 
 
-__all__ = ["KIND_ORDER", "LOADERS", "NONE", "POLICIES", "REQUIRED", "RUNNERS", "TRAINERS",
-           "get_policy", "names", "policies", "runner", "select", "trainer", "user_policy"]
+__all__ = ["EXPORTERS", "KIND_ORDER", "LOADERS", "NONE", "POLICIES", "REQUIRED", "RUNNERS",
+           "TRAINERS", "exporter", "get_policy", "names", "policies", "runner", "select",
+           "trainer", "user_policy"]
