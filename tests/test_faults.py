@@ -21,7 +21,7 @@ import pytest
 from ieds_gym import _io
 from ieds_gym.cli import main
 from ieds_gym.evaluation.cache import ResultsCache, policy_fingerprint
-from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate
+from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec, ZeroPolicy, evaluate_entry
 from ieds_gym.evaluation.registry import user_policy
 from ieds_gym.evaluation.report import run_leaderboard
 from ieds_gym.evaluation.suite import NUISANCE, SuiteEntry
@@ -112,9 +112,9 @@ def test_interrupted_run_resumes_from_the_cache_byte_identical(tmp_path, monkeyp
     def compute(spec, entry, seeds, env_id, **kw):
         calls.append((spec.name, entry.name))
         Feedback.interrupt = len(calls) == 4  # qpmr_ffhc on op: Ctrl-C inside its predict
-        return evaluate(spec, entry, seeds, env_id, **kw)
+        return evaluate_entry(spec, entry, seeds, env_id, **kw)
 
-    monkeypatch.setattr(R, "evaluate", compute)
+    monkeypatch.setattr(R, "evaluate_entry", compute)
     monkeypatch.setattr(Feedback, "interrupt", False)
     with pytest.raises(KeyboardInterrupt):
         run_leaderboard(pols, entries, SEEDS, tmp_path / "out", progress=False,
@@ -155,11 +155,11 @@ def test_cache_key_follows_policy_entry_and_seed(tmp_path):
 def test_corrupted_cache_file_is_recomputed(tmp_path):
     cache = ResultsCache(tmp_path)
     spec = PolicySpec("none", ZeroPolicy)
-    rows = cache.rows(evaluate, spec, TINY, [5], "ieds_gym/TorqueRipple-v0")
+    rows = cache.rows(evaluate_entry, spec, TINY, [5], "ieds_gym/TorqueRipple-v0")
     (f,) = tmp_path.rglob("*.json")
     f.write_text(f.read_text()[:40])  # e.g. a disk error; atomic writes never leave this
     again = ResultsCache(tmp_path)
-    assert again.rows(evaluate, spec, TINY, [5], "ieds_gym/TorqueRipple-v0") == rows
+    assert again.rows(evaluate_entry, spec, TINY, [5], "ieds_gym/TorqueRipple-v0") == rows
     assert (again.hits, again.misses) == (0, 1)
 
 
@@ -230,7 +230,7 @@ def test_cli_reports_a_full_disk_without_traceback(tmp_path, monkeypatch, capsys
 def test_policy_failing_mid_episode_marks_its_cell_failed(tmp_path, nan):
     bad = PolicySpec("flaky", lambda: FailsMidEpisode(nan=nan), kind="user")
     with pytest.raises(PolicyError, match=f"at agent step {FAIL_AT} of 600"):
-        evaluate(bad, TINY, SEEDS)
+        evaluate_entry(bad, TINY, SEEDS)
     cache = ResultsCache(tmp_path / "cache")
     res = run_leaderboard(_policies(bad), [TINY], SEEDS, tmp_path, progress=False,
                           cache=cache)

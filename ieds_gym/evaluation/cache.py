@@ -201,7 +201,7 @@ class ResultsCache:
         """``compute(spec, entry, seeds, env_id, traces=..., trace_name=...)`` for the seeds
         not cached yet, merged with the cached rows in the order of ``seeds``.
 
-        ``compute`` has :func:`ieds_gym.evaluation.evaluator.evaluate`'s signature: it returns
+        ``compute`` has :func:`ieds_gym.evaluation.evaluator.evaluate_entry`'s signature: it returns
         one row per seed and puts the first seed's (t, Te) into ``traces[trace_name]``. With
         ``traces``, the first seed's trace is served from the cache or recomputed.
         """
