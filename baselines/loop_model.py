@@ -18,7 +18,11 @@ drive is linear time-invariant in the d-q frame, sampled at ``T_s``:
   ``Gamma = int_0^Ts exp(A (T_s - tau)) B Rot(phi_c - w_e T_s - w_e tau) d tau`` (one matrix
   exponential of the plant augmented with the rotating held voltage);
 * the inverter's dead-time error as a describing function (:func:`dead_time_jacobian`): an
-  incremental resistance on the axis across the current vector;
+  incremental resistance on the axis across the current vector. The simulator evaluates the
+  error from the instantaneous phase currents inside the integrator (docs/MODEL.md §9.2), so
+  it enters the continuous-time plant, ``A + B J``, before the discretisation: only the command
+  is held over the period (a model of the error held from the period start, ``Phi + G1 J``,
+  is 3 deg short of the d-axis lead at the 6th and the 12th at Condition 1);
 * the FOC of :mod:`ieds_gym.physics.control`: PI ``K_p e + I``, ``I <- I + K_i T_s e``
   (``K_p = w_c L``, ``K_i = w_c R_s``), decoupling ``-w_e L_q i_q``, ``+w_e L_d i_d`` on the
   sampled currents, and the compensation voltage added to the PI output.
@@ -93,6 +97,34 @@ def dead_time_jacobian(params: IEDSParams, i_q: float) -> np.ndarray:
     return J
 
 
+def _plant_discretisation(params: IEDSParams, w_e: float,
+                          J: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """``(Phi, Gamma)`` of the sampled plant, with the inverter error's Jacobian ``J`` in it.
+
+    The simulator evaluates the inverter error from the instantaneous phase currents at every
+    right-hand side (docs/MODEL.md §9.2), so its linearisation ``J di`` is part of the
+    continuous-time plant: ``di/dt = (A + B J) i + B v``. Only the command is held (in the
+    stationary frame) over the period. ``Phi = exp((A + B J) T_s)`` and
+    ``G1 = int_0^Ts exp((A + B J)(T_s - tau)) B Rot(-w_e tau) dtau`` come from one matrix
+    exponential: a voltage fixed in the stationary frame turns in d-q as ``dv/dtau = -w_e G v``.
+    ``Gamma = G1 Rot(phi_c - w_e T_s)``: the command rotated ahead by the delay compensation
+    ``phi_c``, applied one period later. ``J`` None leaves the inverter error out.
+    """
+    m = params.motor
+    R, Ld, Lq = m.R_s, m.L_d, m.L_q
+    A = np.array([[-R / Ld, w_e * Lq / Ld], [-w_e * Ld / Lq, -R / Lq]])
+    B = np.diag([1.0 / Ld, 1.0 / Lq])
+    if J is not None:
+        A = A + B @ J
+    Mx = np.zeros((4, 4))
+    Mx[:2, :2] = A
+    Mx[:2, 2:] = B
+    Mx[2:, 2:] = -w_e * np.array([[0.0, -1.0], [1.0, 0.0]])
+    c = params.control
+    E = expm(Mx * c.T_s)
+    return E[:2, :2], E[:2, 2:] @ _rot((c.delay_angle_comp - 1.0) * w_e * c.T_s)
+
+
 def current_loop_matrices(params: IEDSParams, w_e: float,
                           i_q: float | None = None) -> tuple[np.ndarray, ...]:
     """Discrete closed current loop at electrical speed ``w_e`` [rad/s] and q current ``i_q``.
@@ -103,30 +135,19 @@ def current_loop_matrices(params: IEDSParams, w_e: float,
         params: drive parameters.
         w_e: electrical speed [rad/s] (held constant: the small-signal operating point).
         i_q: q current of the operating point [A] for the dead-time describing function
-            (:func:`dead_time_jacobian`; applied over the period after the sample, held in the
-            stationary frame, as the kernel does); None leaves the inverter error out.
+            (:func:`dead_time_jacobian`; part of the continuous-time plant, as the simulator
+            evaluates the error at every right-hand side); None leaves the inverter error out.
 
     Returns:
         ``(F, G_comp, G_ref, H)``: ``x[k+1] = F x[k] + G_comp comp[k] + G_ref i_ref[k]``,
         sampled current ``i_m[k] = H x[k]``; shapes (6, 6), (6, 2), (6, 2), (2, 6).
     """
-    m, c = params.motor, params.control
+    c = params.control
     ts = c.T_s
-    R, Ld, Lq = m.R_s, m.L_d, m.L_q
-    A = np.array([[-R / Ld, w_e * Lq / Ld], [-w_e * Ld / Lq, -R / Lq]])
-    B = np.diag([1.0 / Ld, 1.0 / Lq])
-    # Phi = exp(A Ts) and G1 = int_0^Ts exp(A (Ts - tau)) B Rot(-w_e tau) dtau from one matrix
-    # exponential: a voltage fixed in the stationary frame turns in d-q as dv/dtau = -w_e G v.
-    Mx = np.zeros((4, 4))
-    Mx[:2, :2] = A
-    Mx[:2, 2:] = B
-    Mx[2:, 2:] = -w_e * np.array([[0.0, -1.0], [1.0, 0.0]])
-    E = expm(Mx * ts)
-    Phi, G1 = E[:2, :2], E[:2, 2:]
-    phi_c = c.delay_angle_comp * w_e * ts
-    Gam = G1 @ _rot(phi_c - w_e * ts)  # command rotated ahead by phi_c, one period later
-    if i_q is not None:
-        Phi = Phi + G1 @ dead_time_jacobian(params, i_q)  # error held from the period start
+    m = params.motor
+    Ld, Lq = m.L_d, m.L_q
+    J = None if i_q is None else dead_time_jacobian(params, i_q)
+    Phi, Gam = _plant_discretisation(params, w_e, J)
     kp_d, kp_q, ki_d, ki_q = params.current_pi_gains
     Kp = np.diag([kp_d, kp_q])
     Ki = np.diag([ki_d, ki_q])
@@ -294,16 +315,9 @@ def lead_tables(params: IEDSParams, harmonics: tuple[int, ...], w_e_max: float,
 
 
 def _with_dead_time(params: IEDSParams, w_e: float, F0: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """F of :func:`current_loop_matrices` with the dead-time Jacobian J added to its plant."""
-    m, c = params.motor, params.control
-    A = np.array([[-m.R_s / m.L_d, w_e * m.L_q / m.L_d], [-w_e * m.L_d / m.L_q, -m.R_s / m.L_q]])
-    Mx = np.zeros((4, 4))
-    Mx[:2, :2] = A
-    Mx[:2, 2:] = np.diag([1.0 / m.L_d, 1.0 / m.L_q])
-    Mx[2:, 2:] = -w_e * np.array([[0.0, -1.0], [1.0, 0.0]])
-    G1 = expm(Mx * c.T_s)[:2, 2:]
+    """F of :func:`current_loop_matrices` with the dead-time Jacobian J in its plant."""
     F = F0.copy()
-    F[:2, :2] += G1 @ J
+    F[:2, :4] = np.hstack(_plant_discretisation(params, w_e, J))
     return F
 
 

@@ -189,7 +189,7 @@ def test_lead_d_axis_matches_phase_averaged_injection(h):
         g += _phase_injection(h, k * math.pi / 4)
     meas = np.angle(g)
     assert math.degrees(abs(np.angle(np.exp(1j * (model - meas))))) < 9.0
-    # without the dead-time describing function the model is 13 deg further off at the 12th
+    # without the dead-time describing function the model is further off (23 deg at the 6th)
     bare = -qpmr_phase_lead(P, W_E, h, None)[0]
     assert abs(np.angle(np.exp(1j * (bare - meas)))) > abs(np.angle(np.exp(1j * (model - meas))))
 
