@@ -193,7 +193,21 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
     entries = get_entries(args.scenarios, quick=args.quick)
     specs = _select_policies(args.policies, args.user_policy)
-    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet)
+    if args.ray is None:
+        res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet)
+    else:  # the same cells as Ray tasks
+        from .evaluation.distributed import RayTaskFailed, print_failures, ray_leaderboard
+
+        try:
+            res = ray_leaderboard(specs, entries, seeds, args.out, address=args.ray,
+                                  progress=not args.quiet)
+        except RayTaskFailed as e:
+            print_failures(e, f"leaderboard (finished cells in {args.out}/cells_finished.jsonl)")
+            return 1
+        except KeyboardInterrupt:
+            print(f"ieds-gym leaderboard: interrupted; finished cells in "
+                  f"{args.out}/cells_finished.jsonl", file=sys.stderr)
+            return 130
     from pathlib import Path
 
     md = (Path(args.out) / "leaderboard.md").read_text()
@@ -260,6 +274,13 @@ def cmd_train(args: argparse.Namespace | list[str]) -> int:
     return run_train(targs, base_policy=base)
 
 
+def add_ray_argument(parser: argparse.ArgumentParser) -> None:
+    """``--ray [ADDRESS]``: run the work as Ray tasks (see README, "On a cluster")."""
+    parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                        help="run on Ray: alone, a local Ray with this machine's cores; 'auto' "
+                             "or an address joins a running cluster (needs the ray extra)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -291,6 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="module:object or a saved model path; repeatable")
     lb.add_argument("--full", action="store_true", help="print every table")
     lb.add_argument("--quiet", action="store_true")
+    add_ray_argument(lb)
     lb.set_defaults(func=cmd_leaderboard)
 
     # the train options live in agents.train; parsed there so that other commands do not pay

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import platform
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,13 +19,43 @@ from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 ENV_ID = "ieds_gym/TorqueRipple-v0"
 
 
+#: What one (policy, entry) cell returns: per-seed metric rows and the first lane's
+#: ``{policy name: (t, Te)}`` trace over the metric window.
+CellResult = tuple[list[dict[str, Any]], dict[str, tuple[np.ndarray, np.ndarray]]]
+#: Runs the cells ``[(policy, entry), ...]`` and returns their results in the same order,
+#: calling ``done(i)`` as cell ``i`` finishes: :func:`serial_cells`, or the Ray runner of
+#: :mod:`ieds_gym.evaluation.distributed`.
+CellRunner = Callable[[Sequence[tuple[PolicySpec, SuiteEntry]], Sequence[int], str,
+                       Callable[[int], None]], list[CellResult]]
+
+
+def evaluate_cell(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
+                  env_id: str = ENV_ID) -> CellResult:
+    """One leaderboard cell: ``spec`` on ``entry`` for every seed."""
+    traces: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    rows = evaluate(spec, entry, seeds, env_id, traces=traces, trace_name=spec.name)
+    return rows, traces
+
+
+def serial_cells(cells: Sequence[tuple[PolicySpec, SuiteEntry]], seeds: Sequence[int],
+                 env_id: str, done: Callable[[int], None]) -> list[CellResult]:
+    """The cells one after another in this process (the default :data:`CellRunner`)."""
+    out = []
+    for i, (spec, entry) in enumerate(cells):
+        out.append(evaluate_cell(spec, entry, seeds, env_id))
+        done(i)
+    return out
+
+
 def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
                     seeds: Sequence[int] = EVAL_SEEDS, out_dir: str | Path | None = None,
-                    env_id: str = ENV_ID, progress: bool = True) -> dict[str, Any]:
+                    env_id: str = ENV_ID, progress: bool = True,
+                    run_cells: CellRunner = serial_cells) -> dict[str, Any]:
     """Evaluate every policy on every entry and seed; aggregate; write the outputs.
 
     ``policies`` must contain "none" (no compensation) and should contain "qpmr_ffhc"
-    (the normalised score's reference).
+    (the normalised score's reference). ``run_cells`` runs the (policy, entry) cells; the
+    outputs do not depend on which runner ran them.
     """
     names = [p.name for p in policies]
     if "none" not in names:
@@ -39,18 +69,21 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
 
         bar = tqdm(total=len(policies) * len(entries), desc="leaderboard", unit="run")
     t0 = time.perf_counter()
+    cells = [(spec, entry) for entry in entries for spec in policies]
+
+    def done(i: int) -> None:
+        if bar is not None:
+            bar.set_postfix_str(f"{cells[i][0].name} @ {cells[i][1].name}")
+            bar.update(1)
+
+    results = iter(run_cells(cells, seeds, env_id, done))
     per_entry: dict[str, dict[str, list[dict[str, Any]]]] = {}
     traces: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for entry in entries:
         rows: dict[str, list[dict[str, Any]]] = {}
         for spec in policies:
-            if bar is not None:
-                bar.set_postfix_str(f"{spec.name} @ {entry.name}")
-            rows[spec.name] = evaluate(spec, entry, seeds, env_id,
-                                       traces=traces.setdefault(entry.name, {}),
-                                       trace_name=spec.name)
-            if bar is not None:
-                bar.update(1)
+            rows[spec.name], trace = next(results)
+            traces.setdefault(entry.name, {}).update(trace)
         add_paired_metrics(rows)
         per_entry[entry.name] = rows
     if bar is not None:
