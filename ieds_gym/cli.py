@@ -257,6 +257,12 @@ def cmd_train(args: argparse.Namespace | list[str]) -> int:
     from agents.config import ConfigError, load_config  # lazy: agents on top
     from agents.train import add_train_arguments, run_train
 
+    argv = args if isinstance(args, list) else []
+    if any(a.split("=")[0] in ("--seeds", "--ray") for a in argv):  # several seeds, or Ray
+        from agents.distributed import run_seeds_command
+        from baselines.policies import make_policy  # a residual config's base, built per seed
+
+        return run_seeds_command(argv, make_base=make_policy)
     ap = argparse.ArgumentParser(prog="ieds-gym train",
                                  description="Train PPO on the batched ieds-gym env.")
     add_train_arguments(ap)
@@ -272,13 +278,6 @@ def cmd_train(args: argparse.Namespace | list[str]) -> int:
 
         base = make_policy(cfg.residual["base"])
     return run_train(targs, base_policy=base)
-
-
-def add_ray_argument(parser: argparse.ArgumentParser) -> None:
-    """``--ray [ADDRESS]``: run the work as Ray tasks (see README, "On a cluster")."""
-    parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                        help="run on Ray: alone, a local Ray with this machine's cores; 'auto' "
-                             "or an address joins a running cluster (needs the ray extra)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -312,6 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="module:object or a saved model path; repeatable")
     lb.add_argument("--full", action="store_true", help="print every table")
     lb.add_argument("--quiet", action="store_true")
+    from .evaluation.distributed import add_ray_argument  # ray itself is not imported
+
     add_ray_argument(lb)
     lb.set_defaults(func=cmd_leaderboard)
 

@@ -12,12 +12,12 @@ package, its shipped agents and Ray) but no shared disk.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import functools
 import json
 import os
 import sys
-import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,7 +27,7 @@ from .evaluator import PolicySpec
 from .report import ENV_ID, CellResult, evaluate_cell, run_leaderboard
 from .suite import SuiteEntry
 
-__all__ = ["LOCAL", "RAY_EXTRA", "RayTaskFailed", "print_failures", "ray_cells",
+__all__ = ["LOCAL", "RAY_EXTRA", "RayTaskFailed", "add_ray_argument", "print_failures", "ray_cells",
            "ray_leaderboard", "ray_map", "ray_session", "single_thread"]
 
 #: ``--ray`` given without an address: start a local Ray with this machine's cores.
@@ -47,6 +47,14 @@ class RayTaskFailed(RuntimeError):
         self.results = results
         lines = "\n".join(f"  {name}: {err}" for name, err in failed.items())
         super().__init__(f"{len(failed)} of {len(results)} Ray task(s) failed:\n{lines}")
+
+
+def add_ray_argument(parser: argparse.ArgumentParser) -> None:
+    """``--ray [ADDRESS]``: run the work as Ray tasks (README, "On a cluster")."""
+    parser.add_argument("--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
+                        help="run as Ray tasks: alone, on a local Ray with this machine's "
+                             "cores; 'auto' or an address joins a running cluster (needs the "
+                             "ray extra)")
 
 
 def _import_ray() -> Any:
