@@ -162,7 +162,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
                       "clip_obs": 10.0, "clip_reward": 10.0, "epsilon": 1e-8},
     "residual": {"enabled": False, "base": "qpmr_ffhc", "gain": 0.2},
 }
-TOP_KEYS = ("config_version", "env_id", "description", "env", "eval_env", *SCHEMA)
+#: ``tune``: the search space of ``ieds-gym tune`` (validated by :mod:`agents.tune`; training
+#: ignores it).
+TOP_KEYS = ("config_version", "env_id", "description", "env", "eval_env", *SCHEMA, "tune")
 
 
 @dataclass(frozen=True)

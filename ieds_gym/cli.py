@@ -280,6 +280,13 @@ def cmd_train(args: argparse.Namespace | list[str]) -> int:
     return run_train(targs, base_policy=base)
 
 
+def cmd_tune(argv: list[str]) -> int:
+    from agents.tune import main as tune_main  # lazy: agents on top
+    from baselines.policies import make_policy  # a residual config's base, built per trial
+
+    return tune_main(argv, make_base=make_policy)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -321,6 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", add_help=False,
                         help="train a PPO agent (stable-baselines3); --help lists its options")
     tr.set_defaults(func=cmd_train)
+    tu = sub.add_parser("tune", add_help=False,
+                        help="hyperparameter search (Ray Tune + Optuna); --help lists options")
+    tu.set_defaults(func=cmd_tune)
 
     ev = sub.add_parser("evaluate", help="one policy's metrics on one suite entry")
     ev.add_argument("--policy", required=True,
@@ -336,6 +346,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["train"]:  # its own parser (see build_parser)
         return cmd_train(argv[1:])
+    if argv[:1] == ["tune"]:
+        return cmd_tune(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
