@@ -81,7 +81,9 @@ def seed_summary(run_dir: Path) -> dict[str, Any]:
 def _train_one(cfg: AgentConfig, seed: int, run_dir: Path, overrides: dict[str, Any],
                make_base: Callable[[str], Any] | None, command: str,
                progress_bar: bool) -> None:
-    base = make_base(cfg.residual["base"]) if cfg.residual["enabled"] and make_base else None
+    if make_base is None:
+        from .registry import _base as make_base  # the registry's policy of that name
+    base = make_base(cfg.residual["base"]) if cfg.residual["enabled"] else None
     train(cfg, run_dir, seed=seed, base_policy=base, command=command,
           progress_bar=progress_bar, **overrides)
 

@@ -242,7 +242,9 @@ def _trial(params: dict[str, Any], *, raw: dict[str, Any], source: str, spec: Tu
     trial_raw.pop("tune", None)
     trial_raw["train"] = {**trial_raw.get("train", {}), "checkpoint_freq": 0}
     cfg = parse_config(trial_raw, source=f"{source} (trial {values})")
-    base = make_base(cfg.residual["base"]) if cfg.residual["enabled"] and make_base else None
+    if make_base is None:
+        from .registry import _base as make_base  # the registry's policy of that name
+    base = make_base(cfg.residual["base"]) if cfg.residual["enabled"] else None
     with tempfile.TemporaryDirectory(prefix="ieds-gym-trial-") as tmp:
         train(cfg, Path(tmp) / "run", timesteps=spec.timesteps, progress_bar=False,
               tensorboard=False, base_policy=base, callbacks=[TuneReport()],

@@ -18,7 +18,8 @@ ray = pytest.importorskip("ray")
 
 from agents.distributed import run_seeds_command  # noqa: E402
 from agents.policy_io import load_policy  # noqa: E402
-from ieds_gym.cli import builtin_policies, main  # noqa: E402
+from ieds_gym.cli import main  # noqa: E402
+from ieds_gym.evaluation import registry  # noqa: E402
 from ieds_gym.evaluation.distributed import (  # noqa: E402
     PARTIAL_FILE,
     RayTaskFailed,
@@ -87,7 +88,7 @@ def _same_outputs(a: Path, b: Path) -> None:
 
 def test_tiny_leaderboard_under_ray_equals_serial_byte_for_byte(tmp_path):
     keep = {"none", "qpmr_ffhc", "ppo_torque_ripple_residual"}  # reference, classical, agent
-    specs = [s for s in builtin_policies() if s.name in keep]
+    specs = [s for s in registry.policies() if s.name in keep]
     run_leaderboard(specs, [TINY], SEEDS, tmp_path / "serial", progress=False)
     ray_leaderboard(specs, [TINY], SEEDS, tmp_path / "ray", progress=False)
     _same_outputs(tmp_path / "serial", tmp_path / "ray")
@@ -173,13 +174,14 @@ def test_serial_path_does_not_import_ray(tmp_path):
     cfg.write_text(TINY_CONFIG)
     code = f"""
 import sys
-from ieds_gym.cli import builtin_policies, main
+from ieds_gym.cli import main
+from ieds_gym.evaluation import registry
 from ieds_gym.evaluation.report import run_leaderboard
 from ieds_gym.evaluation.suite import NUISANCE, SuiteEntry
 from ieds_gym.tasks.scenarios import condition1
 assert "ray" not in sys.modules, "import"
 tiny = SuiteEntry("tiny", condition1(), NUISANCE, episode_duration=0.05, metric_start=0.01)
-specs = [s for s in builtin_policies() if s.name in ("none", "qpmr_ffhc")]
+specs = [s for s in registry.policies() if s.name in ("none", "qpmr_ffhc")]
 run_leaderboard(specs, [tiny], [20000], {str(tmp_path / "lb")!r}, progress=False)
 assert main(["train", "--config", {str(cfg)!r}, "--timesteps", "16", "--out",
              {str(tmp_path / "run")!r}, "--no-progress"]) == 0
