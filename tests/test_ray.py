@@ -87,7 +87,7 @@ def _same_outputs(a: Path, b: Path) -> None:
 
 
 def test_tiny_leaderboard_under_ray_equals_serial_byte_for_byte(tmp_path):
-    keep = {"none", "qpmr_ffhc", "ppo_torque_ripple_residual"}  # reference, classical, agent
+    keep = {"none", "qpmr_ffhc", "ppo_torque_ripple"}  # reference, classical, agent
     specs = [s for s in registry.policies() if s.name in keep]
     run_leaderboard(specs, [TINY], SEEDS, tmp_path / "serial", progress=False)
     ray_leaderboard(specs, [TINY], SEEDS, tmp_path / "ray", progress=False)
