@@ -1,5 +1,6 @@
-"""The Gymnasium environment: one integrated electric drive, the action is the harmonic
-compensation voltage added to the current-loop outputs.
+"""The Gymnasium environment of one integrated electric drive.
+
+The action is the harmonic compensation voltage added to the current-loop outputs.
 
 The env is composed of the parts it shares with the batched
 :class:`~ieds_gym.envs.vector.IEDSVectorEnv`: its arguments (:mod:`ieds_gym.envs.config`),
@@ -50,15 +51,17 @@ def time_limit_conflict(env: gym.Env, n_steps: int, depth: int = 12) -> str | No
 
 
 class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
-    """
+    """An integrated electric drive whose agent adds a harmonic compensation voltage.
+
     ## Description
 
     An electric-vehicle integrated electric drive system (IEDS) after Cui et al., *Actuators*
     2025, 14, 386: a PMSM with its inverter non-idealities (dead time, phase asymmetry,
     current-sensor offsets) and field-oriented control (speed PI, d-q current PI, one-sample
     delay), driving a two-stage helical reducer with time-varying mesh stiffness and backlash,
-    three shafts on bearings, half-shafts, wheels and the vehicle body (36 states, RK4 at
-    `dt` = 10 µs, 10 sub-steps per 100 µs control period). The inverter's dead time produces
+    three shafts on bearings, half-shafts, wheels and the vehicle body (36 states; by default
+    the multirate integrator: electrical RK4 at 2 `dt` = 20 µs, mechanics velocity Verlet at
+    2 `dt` / 3, per 100 µs control period). The inverter's dead time produces
     6th- and 12th-order torque ripple, its phase asymmetry a 1st-order one. The agent is the
     harmonic current controller of the paper's Fig. 19: each step it adds a compensation
     voltage to the d and q current-loop outputs, and it is rewarded for a smooth
@@ -189,7 +192,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     so the first step is already in the periodic steady state. For scenarios without
     randomisation the pre-rolled start is computed once and cached, and the seed changes
     nothing. `scenario="random"` draws the operating point uniformly over
-    `scenarios.RANDOM_SPEED_RPM` x `scenarios.RANDOM_TORQUE_NM` = 300-3000 rpm x 2-25 N·m
+    `scenarios.RANDOM_SPEED_RPM` x `scenarios.RANDOM_TORQUE_NM` = 300-4775 rpm x 2-30 N·m
     (redrawn while `check_operating_point` refuses it); `domain_randomization` draws parameter
     overrides with `Randomization.sample(np_random)` (dead-time error, phase asymmetry, sensor
     offsets, mesh phases, motor constants; ranges in `scenarios.Randomization`). All draws come
@@ -251,11 +254,13 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     | `dt`                   | float, s               | 10e-6          |
     | `render_mode`          | str or None            | None           |
     | `record_periods`       | bool                   | False          |
+    | `integrator`           | str                    | "multirate"    |
 
     - `reward_mode`: "torque_ripple" or "bearing_force" (the default weights above).
     - `scenario`: "condition1" (1000 rpm, 10 N·m), "condition2" (plus the 10 -> 30 N·m shock at
-      0.5-0.6 s), "sensor_offset" (plus a 5 A phase-A sensor offset), "random", or a
-      `scenarios.Scenario`.
+      the motor output at 0.5-0.6 s, answered by the torque demand), "condition2_differential"
+      (the same step at the differential, speed PI only), "sensor_offset" (plus a 5 A phase-A
+      sensor offset), "random", or a `scenarios.Scenario`.
     - `episode_duration`: a whole number of agent steps (else `ValueError`); it sets the
       episode length (Episode End).
     - `action_period`: control periods (100 µs) per agent step, in [1, 100000]; 1 = the agent
@@ -271,9 +276,12 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     - `domain_randomization`: True (ranges of `scenarios.Randomization()`) or a
       `Randomization`: parameter overrides redrawn at every reset, on top of `params`.
     - `bearing_directions`: bearing-force channels, "x", "y", "z", "xy", "xz", "yz" or "xyz".
-    - `dt`: RK4 step; must divide T_s and lie in RK4's stability region (<= 20 µs).
+    - `dt`: integration step; must divide T_s and lie in RK4's stability region (<= 20 µs).
     - `render_mode`: "rgb_array" (recent Te trace and spectrum, (480, 640, 3) uint8) or None.
     - `record_periods`: add `info["records"]`, the per-period records of the step.
+    - `integrator`: "multirate" (electrical RK4 at 2 `dt`, mechanics velocity Verlet at
+      2 `dt` / 3) or "rk4" (monolithic RK4 on all states at `dt`); see
+      `ieds_gym.physics.integrate`.
 
     The list of arguments with their defaults is `ieds_gym.envs.EnvArgs` (the signature of
     this class is built from it). Unknown arguments raise `TypeError` in Python's own words
@@ -425,8 +433,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ----------------------------------------------------------------------- render ---
     def render(self) -> np.ndarray | None:
-        """render_mode="rgb_array": the recent Te trace (up to 0.2 s) and its spectrum,
-        (480, 640, 3) uint8; render_mode=None: None."""
+        """The recent Te trace (up to 0.2 s) and its spectrum as an RGB frame.
+
+        Returns:
+            render_mode="rgb_array": a (480, 640, 3) uint8 frame; render_mode=None: None.
+        """
         if self._hist is None:
             return None
         cfg = self.config
