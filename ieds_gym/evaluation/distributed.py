@@ -40,7 +40,8 @@ MAX_RETRIES = 3
 
 class RayTaskFailed(RuntimeError):
     """Tasks that failed for good; ``failed`` maps each task's name to its error, and
-    ``results`` holds the results of the tasks that finished (``None`` for the others)."""
+    ``results`` holds the results of the tasks that finished (``None`` for the others).
+    """
 
     def __init__(self, failed: dict[str, str], results: list[Any]):
         self.failed = failed
@@ -93,7 +94,8 @@ def ray_session(address: str | None = LOCAL, num_cpus: int | None = None) -> Ite
 
 def single_thread(torch_threads: bool = False) -> None:
     """Inside a 1-CPU task: numba (and torch) on one thread, so that the tasks sharing a node
-    do not oversubscribe its cores."""
+    do not oversubscribe its cores.
+    """
     import numba
 
     numba.set_num_threads(1)
@@ -147,7 +149,8 @@ def ray_map(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]], names: Sequ
 
 def _short_error(e: BaseException) -> str:
     """The root error of a Ray task failure as ``Type: message`` (the remote traceback is in
-    the driver's log)."""
+    the driver's log).
+    """
     cause = getattr(e, "cause", None)
     if isinstance(cause, BaseException):
         return f"{type(cause).__name__}: {cause}"
