@@ -55,7 +55,7 @@ def ray_overhead(n: int = 200) -> dict[str, float]:
     from ieds_gym.evaluation.distributed import ray_map
 
     t0 = time.perf_counter()
-    ray.init(num_cpus=2, include_dashboard=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False)
     init = time.perf_counter() - t0
     t0 = time.perf_counter()
     ray_map(_first_import, [()], ["first"])
@@ -115,7 +115,7 @@ def _runs(workers: list[int], serial: Callable[[str], None], on_ray: Callable[[s
             name = f"serial, {threads} numba thread(s)"
         else:
             numba.set_num_threads(DEFAULT_THREADS)
-            ray.init(num_cpus=k, include_dashboard=False)
+            ray.init(address="local", num_cpus=k, include_dashboard=False)
             t0 = time.perf_counter()
             on_ray(tag)
             wall = time.perf_counter() - t0

@@ -52,7 +52,7 @@ seed = 0
 @pytest.fixture(scope="module", autouse=True)
 def local_ray():
     """One local Ray of 2 CPUs for the module; the commands use it as it is."""
-    ray.init(num_cpus=2, include_dashboard=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False)
     yield
     ray.shutdown()
 

@@ -82,7 +82,7 @@ def ray_session(address: str | None = LOCAL, num_cpus: int | None = None) -> Ite
         yield ray
         return
     if address in (None, LOCAL):
-        ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
+        ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
                  log_to_driver=True)
     else:
         ray.init(address=address, log_to_driver=True)
