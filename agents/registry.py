@@ -68,6 +68,10 @@ def train_command(argv: list[str]) -> int:
     from .config import ConfigError, load_config
     from .train import add_train_arguments, run_train  # stable-baselines3 and torch: lazy
 
+    if any(a.split("=")[0] in ("--seeds", "--ray") for a in argv):  # several seeds, or Ray
+        from .distributed import run_seeds_command
+
+        return run_seeds_command(argv, make_base=_base)
     ap = argparse.ArgumentParser(prog="ieds-gym train",
                                  description="Train PPO on the batched ieds-gym env.")
     add_train_arguments(ap)
@@ -81,4 +85,11 @@ def train_command(argv: list[str]) -> int:
     return run_train(targs, base_policy=base)
 
 
-__all__ = ["MODELS", "load_model", "policies", "train_command"]
+def tune_command(argv: list[str]) -> int:
+    """``ieds-gym tune ARGS``: :func:`agents.tune.main` (Ray Tune and Optuna: lazy)."""
+    from .tune import main
+
+    return main(argv, make_base=_base)
+
+
+__all__ = ["MODELS", "load_model", "policies", "train_command", "tune_command"]

@@ -85,19 +85,34 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     """``ieds-gym leaderboard``: the registered (and user) policies on the frozen suite."""
+    from pathlib import Path
+
     from .evaluation import registry
+    from .evaluation.cache import ResultsCache
     from .evaluation.report import run_leaderboard
     from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
 
     seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
     entries = get_entries(args.scenarios, quick=args.quick)
     specs = registry.select(args.policies, args.user_policy or (), trust_pickle=args.trust_pickle)
-    from pathlib import Path
+    cache = None
+    if args.ray is None:
+        cache = None if args.no_cache else ResultsCache(Path(args.out) / "cache")
+        res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet,
+                              cache=cache)
+    else:  # the same cells as Ray tasks (results come back through Ray, not the local cache)
+        from .evaluation.distributed import RayTaskFailed, print_failures, ray_leaderboard
 
-    from .evaluation.cache import ResultsCache
-
-    cache = None if args.no_cache else ResultsCache(Path(args.out) / "cache")
-    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet, cache=cache)
+        try:
+            res = ray_leaderboard(specs, entries, seeds, args.out, address=args.ray,
+                                  progress=not args.quiet)
+        except RayTaskFailed as e:
+            print_failures(e, f"leaderboard (finished cells in {args.out}/cells_finished.jsonl)")
+            return 1
+        except KeyboardInterrupt:
+            print(f"ieds-gym leaderboard: interrupted; finished cells in "
+                  f"{args.out}/cells_finished.jsonl", file=sys.stderr)
+            return 130
 
     md = (Path(args.out) / "leaderboard.md").read_text()
     print(md.split("## Te peak-to-peak reduction")[0] if not args.full else md)
@@ -171,6 +186,13 @@ def cmd_export(argv: list[str]) -> int:
     return registry.exporter()(argv)
 
 
+def cmd_tune(argv: list[str]) -> int:
+    """``ieds-gym tune ...``: the registered hyperparameter search parses its own options."""
+    from .evaluation import registry
+
+    return registry.tuner()(argv)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ieds-gym`` argument parser (``train`` parses its own options)."""
     ap = argparse.ArgumentParser(prog="ieds-gym", description=(__doc__ or "").splitlines()[0])
@@ -210,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--trust-pickle", action="store_true",
                     help="allow --user-policy .zip models (they can run code when loaded)")
     lb.add_argument("--quiet", action="store_true")
+    from .evaluation.distributed import add_ray_argument  # ray itself is not imported
+
+    add_ray_argument(lb)
     lb.set_defaults(func=cmd_leaderboard)
 
     # the train options live in agents.train; parsed there so that other commands do not pay
@@ -217,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", add_help=False,
                         help="train a PPO agent (stable-baselines3); --help lists its options")
     tr.set_defaults(func=lambda args: cmd_train([]))
+    tu = sub.add_parser("tune", add_help=False,
+                        help="hyperparameter search (Ray Tune + Optuna); --help lists options")
+    tu.set_defaults(func=lambda args: cmd_tune([]))
 
     ev = sub.add_parser("evaluate", help="one policy's metrics on one suite entry")
     ev.add_argument("--policy", required=True,
@@ -242,6 +270,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_train(argv[1:])
     if argv[:1] == ["export"]:
         return cmd_export(argv[1:])
+    if argv[:1] == ["tune"]:
+        return cmd_tune(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

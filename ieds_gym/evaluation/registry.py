@@ -14,6 +14,8 @@ user's own). They register into it through package entry points, read with
 * group :data:`TRAINERS` (``"ieds_gym.trainers"``): a callable ``(argv: list[str]) -> int``,
   the ``ieds-gym train`` command (its own argument parser);
 * group :data:`EXPORTERS` (``"ieds_gym.exporters"``): likewise, ``ieds-gym export``;
+* group :data:`TUNERS` (``"ieds_gym.tuners"``): a callable ``(argv: list[str]) -> int``, the
+  ``ieds-gym tune`` command (its own argument parser);
 * group :data:`RUNNERS` (``"ieds_gym.runners"``): ``closed_loop(scenario, name, dt, seed,
   progress) -> (with, without)``, the closed-loop run of ``ieds-gym simulate --controller``.
 
@@ -44,6 +46,7 @@ LOADERS = "ieds_gym.policy_loaders"
 TRAINERS = "ieds_gym.trainers"
 EXPORTERS = "ieds_gym.exporters"
 RUNNERS = "ieds_gym.runners"
+TUNERS = "ieds_gym.tuners"
 #: Policies every leaderboard holds: the zero and the reference of the normalised score.
 REQUIRED: tuple[str, ...] = ("none", "qpmr_ffhc")
 #: Table order of the kinds; within a kind, the providers' own order.
@@ -198,11 +201,16 @@ def exporter(name: str | None = None) -> Callable[[list[str]], int]:
     return _one(EXPORTERS, name, "exporter")
 
 
+def tuner(name: str | None = None) -> Callable[[list[str]], int]:
+    """The ``ieds-gym tune`` command registered under ``name`` (the first one when None)."""
+    return _one(TUNERS, name, "hyperparameter search")
+
+
 def runner(name: str = "closed_loop") -> Callable[..., Any]:
     """The closed-loop runner of ``ieds-gym simulate --controller``."""
     return _one(RUNNERS, name, "closed-loop runner")
 
 
 __all__ = ["EXPORTERS", "KIND_ORDER", "LOADERS", "NONE", "POLICIES", "REQUIRED", "RUNNERS",
-           "TRAINERS", "exporter", "get_policy", "names", "policies", "runner", "select",
-           "trainer", "user_policy"]
+           "TRAINERS", "TUNERS", "exporter", "get_policy", "names", "policies", "runner",
+           "select", "trainer", "tuner", "user_policy"]
