@@ -82,6 +82,7 @@ class IEDSSB3VecEnv(VecEnv):
                              "step_wait)")
         self.venv = venv
         self.full_info = bool(full_info)
+        self._lanes_started = False  # the first reset must reset every lane (IEDSVectorEnv)
         self._actions = np.zeros((venv.num_envs, *venv.single_action_space.shape))
         super().__init__(venv.num_envs, venv.single_observation_space,
                          venv.single_action_space)
@@ -101,7 +102,7 @@ class IEDSSB3VecEnv(VecEnv):
             obs, infos = self.venv.reset(seed=seed_arg, options=opts[0] or None)
             self.reset_infos = split_infos(infos, n)
         else:
-            if not self.venv._started:
+            if not self._lanes_started:
                 self.venv.reset(seed=seed_arg)  # the first reset starts every lane
             infos_list: list[dict[str, Any]] = [{} for _ in range(n)]
             for key in dict.fromkeys(keys):
@@ -116,6 +117,7 @@ class IEDSSB3VecEnv(VecEnv):
                 for i in idx:
                     infos_list[i] = lane[i]
             self.reset_infos = infos_list
+        self._lanes_started = True
         self._reset_seeds()
         self._reset_options()
         return obs

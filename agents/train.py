@@ -1,34 +1,57 @@
 """Train stable-baselines3 PPO on the batched environment (``ieds-gym train``).
 
-``ieds-gym train --env ieds_gym/TorqueRipple-v0 --timesteps N --n-envs K --seed S --out DIR
-[--config FILE]`` reads the env id's config (:mod:`agents.config`; default
-``agents/configs/<Name>-v0.toml``), builds the batched env through the SB3 adapter
+``ieds-gym train --env ieds_gym/TorqueRipple-v0 [--config FILE] [--timesteps N] [--n-envs K]
+[--seed S] [--out DIR] [--name NAME]`` reads the env id's config (:mod:`agents.config`;
+default ``agents/configs/<Name>-v0.toml``), builds the batched env through the SB3 adapter
 (:func:`agents.sb3_vec_env.make_sb3_vec_env`), wrapped in ``VecMonitor`` and ``VecNormalize``
 (and, in the residual mode, :class:`agents.wrappers.ResidualVecEnvWrapper` inside them), and
-trains PPO with
+trains PPO. ``ieds-gym train --resume DIR`` continues an interrupted run (below).
 
-* a tqdm progress bar (:class:`TqdmCallback`; SB3's own needs ``rich``),
-* TensorBoard logs (``DIR/tb``),
-* periodic deterministic evaluation on a separate env (``EvalCallback``; ``DIR/eval``), the
-  best model (``DIR/best_model.zip``) and its normalisation statistics,
-* checkpoints with their VecNormalize statistics (``DIR/checkpoints``),
-* the final model and statistics (``DIR/final_model.zip``, ``DIR/vecnormalize.pkl``),
-* the exported shipped-format policy (``DIR/policy``: :mod:`agents.policy_io`, the best or
-  final model as the config's ``export`` says),
-* a run manifest (``DIR/manifest.json``): command, resolved config and its hash, seeds,
-  versions, wall time, machine.
+What DIR holds:
+
+* ``policy/``: **the policy to submit** (shipped format, :mod:`agents.policy_io`), named NAME
+  (default: DIR's name): the final model, or the best-evaluated one when the config says
+  ``export = "best"``;
+* ``checkpoints/ppo_<N>_steps.zip`` + ``.json``: the model with its optimiser state (zip) and
+  the step and update counters, the VecNormalize statistics, the RNG states and the zip's
+  sha256 (json), taken between two rollouts every ``checkpoint_freq`` env steps and at the
+  end (:class:`Checkpointer`);
+* ``eval/evaluations.npz``: the periodic deterministic evaluation on a separate env
+  (``EvalCallback``), ``tb/``: TensorBoard logs;
+* ``manifest.json``: written when the run starts (``"status": "running"``) and when it ends
+  (``"finished"``): command, resolved config and its hash, seeds, versions, machine, wall time,
+  interruptions, and the final evaluation in physical metrics.
+
+The last line printed is the exported policy's Te peak-to-peak reduction on the config's
+scenario (a suite entry, e.g. Condition 1) with the training-time evaluation seeds, beside
+QPMR+FFHC's on the same seeds (:func:`final_evaluation`).
+
+Resume: ``--resume DIR`` takes the run's settings from ``DIR/manifest.json`` and continues
+from the newest checkpoint whose zip matches its recorded hash (a corrupted one is reported
+and the previous one used): weights, Adam state, VecNormalize statistics, step and update
+counters (so the learning-rate schedule continues where it was), the torch, NumPy and Python
+RNG states; the manifest records each interruption. What is not restored: the physical state
+of the lanes mid-episode (the env's lanes restart their episodes from the configured start,
+with their seeds), the VecNormalize running returns (zero after the reset, as at any reset),
+and the evaluation env's position in its stream; so a resumed run reaches the same step
+count and update count as an uninterrupted one, with comparable but not bit-identical
+weights.
 
 Seeding: PPO gets ``seed``; the training lanes are seeded ``seed + i`` (i < n_envs) at the
-first reset and continue their streams; the evaluation env is seeded
+first reset (and again at a resume) and continue their streams; the evaluation env is seeded
 ``EVAL_SEED_OFFSET + seed``. Keep leaderboard evaluation seeds away from both.
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
+import hashlib
+import io
 import json
 import os
 import platform
+import random
 import shutil
 import sys
 import time
@@ -40,15 +63,23 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .config import AgentConfig, ConfigError, load_config
-from .policy_io import export_policy
+from .config import AgentConfig, ConfigError, load_config, parse_config
+from .policy_io import export_policy, load_policy
 
-__all__ = ["EVAL_SEED_OFFSET", "ExportOnBest", "TorchThreads", "TqdmCallback", "TrainResult",
-           "add_train_arguments", "build_model", "cli_command", "make_training_env", "run_train",
-           "train"]
+__all__ = ["EVAL_SEED_OFFSET", "Checkpointer", "ExportOnBest", "ResumeError", "TorchThreads",
+           "TqdmCallback", "TrainResult", "add_train_arguments", "build_model", "cli_command",
+           "final_evaluation", "latest_checkpoint", "make_training_env", "resume", "run_train",
+           "save_checkpoint", "train"]
 
 #: The in-training evaluation env is seeded EVAL_SEED_OFFSET + seed.
 EVAL_SEED_OFFSET = 10_000
+#: Where a run keeps its checkpoints and its manifest.
+CHECKPOINTS = "checkpoints"
+MANIFEST = "manifest.json"
+
+
+class ResumeError(ValueError):
+    """A run that cannot be resumed; the message says why and what to do."""
 
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -65,43 +96,68 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
                         help="training seed (default: the config's first seed)")
     parser.add_argument("--out", default=None,
                         help="output directory (default: runs/<Name>-v0_seed<S>)")
+    parser.add_argument("--name", default=None,
+                        help="name of the exported policy (default: the output directory's)")
+    parser.add_argument("--resume", default=None, metavar="RUN_DIR",
+                        help="continue the interrupted run in RUN_DIR from its last checkpoint, "
+                             "with the run's own settings (RUN_DIR/manifest.json)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
 def run_train(args: argparse.Namespace, base_policy: Any = None) -> int:
-    """Run the ``train`` command; returns the exit status (0 ok, 2 bad arguments or config).
+    """Run the ``train`` command; returns the exit status (0 ok, 2 bad arguments, config or
+    run directory).
 
     :param args: parsed :func:`add_train_arguments` arguments.
-    :param base_policy: the base policy object for a config in the residual mode (the CLI
-        builds it, e.g. ``baselines.policies.make_policy(config.residual["base"])``).
+    :param base_policy: the base policy object of a residual config (default: the registry's
+        policy named in ``[residual] base``).
     """
     try:
-        cfg = load_config(args.config, env_id=args.env)
-        for name in ("timesteps", "n_envs"):
-            v = getattr(args, name)
-            if v is not None and v < 1:
-                raise ConfigError(f"--{name.replace('_', '-')} = {v}: allowed: an integer >= 1")
-        res = train(cfg, args.out, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
-                    progress_bar=not args.no_progress, base_policy=base_policy,
-                    command=cli_command(args))
-    except ConfigError as e:
+        if args.resume is not None:
+            given = [f"--{k.replace('_', '-')}" for k in ("config", "timesteps", "n_envs",
+                                                          "seed", "out", "name")
+                     if getattr(args, k, None) is not None]
+            if given:
+                raise ResumeError(f"--resume continues {args.resume} with its own settings "
+                                  f"({args.resume}/{MANIFEST}); drop {', '.join(given)}")
+            res = resume(args.resume, progress_bar=not args.no_progress,
+                         base_policy=base_policy)
+        else:
+            cfg = load_config(args.config, env_id=args.env)
+            for name in ("timesteps", "n_envs"):
+                v = getattr(args, name)
+                if v is not None and v < 1:
+                    raise ConfigError(f"--{name.replace('_', '-')} = {v}: allowed: an integer "
+                                      ">= 1")
+            res = train(cfg, args.out, timesteps=args.timesteps, n_envs=args.n_envs,
+                        seed=args.seed, progress_bar=not args.no_progress,
+                        base_policy=base_policy, name=args.name, command=cli_command(args))
+    except (ConfigError, ResumeError) as e:
         print(f"ieds-gym train: error: {e}", file=sys.stderr)
         return 2
-    best = res.manifest.get("best_eval")
-    print(f"trained {res.manifest['timesteps_done']} steps in {res.wall_time_s:.1f} s; "
-          + (f"best eval reward {best['mean_reward']:.4g} at {best['timesteps']} steps; "
-             if best else "")
-          + f"policy: {res.policy_dir}; manifest: {res.out_dir / 'manifest.json'}")
+    m = res.manifest
+    print(f"trained {m['timesteps_done']} env steps in {res.wall_time_s:.1f} s "
+          f"({m['timesteps_done'] / max(m['wall_time_s'], 1e-9):,.0f} env-steps/s); "
+          f"manifest: {res.out_dir / MANIFEST}")
+    print(f"policy to submit: {res.policy_dir} (name {m['name']!r})")
+    fe = m.get("final_evaluation")
+    if fe:
+        print(f"{fe['entry']}, training-time evaluation seeds {fe['seeds']}: Te p-p reduction "
+              f"{m['name']} {fe['policy_pct']:.1f} %, QPMR+FFHC {fe['qpmr_ffhc_pct']:.1f} % "
+              "(true torque vs no compensation)")
     return 0
 
 
 def cli_command(args: argparse.Namespace) -> str:
     """The ``ieds-gym train`` command line equivalent to ``args`` (recorded in manifests,
     whatever the entry point: the CLI, ``python -m agents.train`` or a script)."""
+    if getattr(args, "resume", None) is not None:
+        return f"ieds-gym train --resume {args.resume}"
     parts = ["ieds-gym", "train", "--env", args.env]
     for flag, val in (("--config", args.config), ("--timesteps", args.timesteps),
-                      ("--n-envs", args.n_envs), ("--seed", args.seed), ("--out", args.out)):
+                      ("--n-envs", args.n_envs), ("--seed", args.seed), ("--out", args.out),
+                      ("--name", getattr(args, "name", None))):
         if val is not None:
             parts += [flag, str(val)]
     return " ".join(parts)
@@ -124,8 +180,8 @@ class TqdmCallback(BaseCallback):
     def _on_training_start(self) -> None:
         from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=self.total, desc=self.desc, unit="step", dynamic_ncols=True,
-                        file=sys.stderr)
+        self.bar = tqdm(total=self.total, initial=self.model.num_timesteps, desc=self.desc,
+                        unit="step", dynamic_ncols=True, file=sys.stderr)
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
@@ -178,13 +234,196 @@ class ExportOnBest(BaseCallback):
         self.best: dict[str, Any] | None = None
 
     def _on_step(self) -> bool:
-        vn = self.model.get_vec_normalize_env()
-        export_policy(self.model, self.out_dir, vec_normalize=vn, **self.export_kw)
-        if vn is not None:
-            vn.save(str(self.out_dir.parent / "best_vecnormalize.pkl"))
+        export_policy(self.model, self.out_dir, vec_normalize=self.model.get_vec_normalize_env(),
+                      **self.export_kw)
         self.best = {"mean_reward": float(self.parent.best_mean_reward),
                      "timesteps": int(self.model.num_timesteps)}
         return True
+
+
+class Checkpointer(BaseCallback):
+    """Resumable checkpoints (:func:`save_checkpoint`) every ``every`` env steps, taken when a
+    rollout starts: after the previous update, so that the weights, the optimiser, the
+    counters and the RNG states belong to one moment and a resumed run repeats no update and
+    skips none.
+
+    :param directory: the checkpoint folder.
+    :param every: env steps between checkpoints (0: none).
+    :param wall_offset: wall time of the run before this session, s (for the records).
+    """
+
+    def __init__(self, directory: Path, every: int, wall_offset: float = 0.0):
+        super().__init__()
+        self.directory = directory
+        self.every = int(every)
+        self.wall_offset = float(wall_offset)
+        self.last = 0
+        self.t0 = time.perf_counter()
+
+    def _on_training_start(self) -> None:
+        self.last = int(self.model.num_timesteps)
+        self.t0 = time.perf_counter()
+
+    def _on_rollout_start(self) -> None:
+        if self.every > 0 and self.model.num_timesteps - self.last >= self.every:
+            self.save()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def wall(self) -> float:
+        return self.wall_offset + time.perf_counter() - self.t0
+
+    def save(self) -> Path:
+        self.last = int(self.model.num_timesteps)
+        return save_checkpoint(self.model, self.directory, wall_time_s=self.wall())
+
+
+# -------------------------------------------------------------------- checkpoints ---
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, then rename it over ``path``."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    _write_atomic(path, (json.dumps(obj, indent=2) + "\n").encode())
+
+
+def _rms_state(rms: Any) -> dict[str, Any]:
+    return {"mean": np.asarray(rms.mean, np.float64).tolist(),
+            "var": np.asarray(rms.var, np.float64).tolist(), "count": float(rms.count)}
+
+
+def _set_rms(rms: Any, d: dict[str, Any]) -> None:
+    rms.mean = np.asarray(d["mean"], np.float64).reshape(np.shape(rms.mean))
+    rms.var = np.asarray(d["var"], np.float64).reshape(np.shape(rms.var))
+    rms.count = float(d["count"])
+
+
+def rng_states() -> dict[str, Any]:
+    """The torch, NumPy (global, used by SB3's minibatch shuffling) and Python RNG states,
+    JSON-serialisable."""
+    import torch as th
+
+    kind, keys, pos, has_gauss, gauss = np.random.get_state()
+    version, state, pgauss = random.getstate()
+    return {"torch": base64.b64encode(th.get_rng_state().numpy().tobytes()).decode(),
+            "numpy": [kind, np.asarray(keys).tolist(), int(pos), int(has_gauss), float(gauss)],
+            "python": [version, list(state), pgauss]}
+
+
+def set_rng_states(d: dict[str, Any]) -> None:
+    """Restore what :func:`rng_states` recorded."""
+    import torch as th
+
+    th.set_rng_state(th.frombuffer(bytearray(base64.b64decode(d["torch"])), dtype=th.uint8))
+    kind, keys, pos, has_gauss, gauss = d["numpy"]
+    np.random.set_state((kind, np.asarray(keys, np.uint32), pos, has_gauss, gauss))
+    version, state, pgauss = d["python"]
+    random.setstate((version, tuple(state), pgauss))
+
+
+def save_checkpoint(model: Any, directory: Path, wall_time_s: float = 0.0) -> Path:
+    """Write ``ppo_<N>_steps.zip`` (SB3's archive: weights, optimiser state) and, last,
+    ``ppo_<N>_steps.json`` (counters, VecNormalize statistics, RNG states, the zip's sha256),
+    each atomically; returns the json's path. A checkpoint counts only when its json exists
+    and the zip matches the hash in it."""
+    directory.mkdir(parents=True, exist_ok=True)
+    steps = int(model.num_timesteps)
+    stem = f"ppo_{steps}_steps"
+    buf = io.BytesIO()
+    model.save(buf)
+    data = buf.getvalue()
+    _write_atomic(directory / f"{stem}.zip", data)
+    vn = model.get_vec_normalize_env()
+    rec = {"num_timesteps": steps, "n_updates": int(model._n_updates),
+           "zip": f"{stem}.zip", "zip_sha256": hashlib.sha256(data).hexdigest(),
+           "vec_normalize": None if vn is None else {"obs_rms": _rms_state(vn.obs_rms),
+                                                     "ret_rms": _rms_state(vn.ret_rms)},
+           "rng": rng_states(), "wall_time_s": round(float(wall_time_s), 3),
+           "saved_utc": datetime.now(UTC).isoformat(timespec="seconds")}
+    path = directory / f"{stem}.json"
+    _write_json(path, rec)
+    return path
+
+
+def _steps_of(path: Path) -> int:
+    try:
+        return int(path.name.split("_")[1])
+    except (IndexError, ValueError):
+        return -1
+
+
+def latest_checkpoint(directory: Path, model: Any) -> dict[str, Any]:
+    """Load the newest usable checkpoint of ``directory`` into ``model`` (weights, optimiser,
+    counters, VecNormalize statistics, RNG states) and return its record.
+
+    A checkpoint whose json does not parse, whose zip is missing or does not match the
+    recorded sha256, or that does not load is reported on stderr, and the previous one is
+    tried.
+
+    :raises ResumeError: no usable checkpoint.
+    """
+    cands = sorted(directory.glob("ppo_*_steps.json"), key=_steps_of, reverse=True)
+    problems = []
+    for j in cands:
+        try:
+            rec = json.loads(j.read_text())
+            z = directory / rec["zip"]
+            digest = hashlib.sha256(z.read_bytes()).hexdigest()
+            if digest != rec["zip_sha256"]:
+                raise ResumeError(f"{z.name} does not match the sha256 recorded in {j.name} "
+                                  "(truncated or changed)")
+            model.set_parameters(str(z), exact_match=True, device="cpu")
+        except (OSError, ValueError, KeyError, RuntimeError) as e:
+            problems.append(f"{j.name}: {e}")
+            print(f"ieds-gym train: warning: checkpoint {j} is not usable ({e}); trying the "
+                  "previous one", file=sys.stderr)
+            continue
+        model.num_timesteps = int(rec["num_timesteps"])
+        model._n_updates = int(rec["n_updates"])
+        vn = model.get_vec_normalize_env()
+        if rec["vec_normalize"] is not None and vn is not None:
+            _set_rms(vn.obs_rms, rec["vec_normalize"]["obs_rms"])
+            _set_rms(vn.ret_rms, rec["vec_normalize"]["ret_rms"])
+        set_rng_states(rec["rng"])
+        rec["path"] = str(j)
+        return rec
+    raise ResumeError(f"no usable checkpoint in {directory}"
+                      + (f" ({'; '.join(problems)})" if problems else
+                         " (the run was stopped before its first checkpoint: start it again)"))
+
+
+# --------------------------------------------------------------- final evaluation ---
+def final_evaluation(policy: Any, env_kwargs: dict[str, Any], env_id: str, scenario: str,
+                     seeds: list[int]) -> dict[str, Any] | None:
+    """Te peak-to-peak reduction (true torque, against no compensation on the same seeds) of
+    ``policy`` and of QPMR+FFHC on the suite entry named ``scenario``, averaged over
+    ``seeds``; None when ``scenario`` is not a suite entry."""
+    from ieds_gym.evaluation import evaluator, registry, suite
+
+    try:
+        entry = suite.get_entries([scenario])[0]
+    except ValueError:
+        return None
+    specs = {"none": registry.NONE, "qpmr_ffhc": registry.get_policy("qpmr_ffhc"),
+             "policy": evaluator.PolicySpec("policy", lambda: policy, dict(env_kwargs),
+                                            kind="agent")}
+    rows = {k: evaluator.evaluate(sp, entry, seeds, env_id) for k, sp in specs.items()}
+    evaluator.add_paired_metrics(rows)
+
+    def mean(k: str) -> float:
+        v = [r.get("Te_pp_reduction_pct", float("nan")) for r in rows[k]]
+        return float(np.mean(v))
+
+    return {"entry": entry.name, "seeds": [int(s) for s in seeds],
+            "policy_pct": mean("policy"), "qpmr_ffhc_pct": mean("qpmr_ffhc"),
+            "Te_pp": {k: [r.get("Te_pp") for r in v] for k, v in rows.items()}}
 
 
 # ----------------------------------------------------------------------- building ---
@@ -206,12 +445,8 @@ def make_training_env(cfg: AgentConfig, n_envs: int, *, evaluation: bool = False
     kw = cfg.eval_env if evaluation else cfg.env
     venv: Any = make_sb3_vec_env(cfg.env_id, num_envs=n_envs, full_info=False, **kw)
     if cfg.residual["enabled"]:
-        if base_policy is None:
-            raise ConfigError(
-                f"{cfg.source}: [residual] enabled = true needs the base policy object "
-                f"{cfg.residual['base']!r}: pass base_policy= (agents never import baselines; "
-                "the caller builds it, e.g. baselines.policies.make_policy(name))")
-        venv = ResidualVecEnvWrapper(venv, base_policy, cfg.residual["gain"])
+        venv = ResidualVecEnvWrapper(venv, base_policy or residual_base(cfg),
+                                     cfg.residual["gain"])
     venv = VecMonitor(venv)
     vn = cfg.vec_normalize
     if vn["enabled"]:
@@ -220,6 +455,18 @@ def make_training_env(cfg: AgentConfig, n_envs: int, *, evaluation: bool = False
                             clip_obs=vn["clip_obs"], clip_reward=vn["clip_reward"],
                             gamma=cfg.ppo["gamma"], epsilon=vn["epsilon"])
     return venv
+
+
+def residual_base(cfg: AgentConfig) -> Any:
+    """A fresh base policy of a residual config, from the policy registry by name."""
+    from ieds_gym.evaluation.evaluator import PolicyError
+    from ieds_gym.evaluation.registry import get_policy
+
+    try:
+        return get_policy(cfg.residual["base"]).make()
+    except (PolicyError, ValueError, KeyError) as e:
+        raise ConfigError(f"{cfg.source}: [residual] base = {cfg.residual['base']!r}: {e}"
+                          ) from e
 
 
 def build_model(cfg: AgentConfig, venv: Any, seed: int, tensorboard_log: str | None = None
@@ -293,7 +540,8 @@ def versions() -> dict[str, str]:
 def train(cfg: AgentConfig, out_dir: str | Path | None = None, *, timesteps: int | None = None,
           n_envs: int | None = None, seed: int | None = None, progress_bar: bool = True,
           base_policy: Any = None, tensorboard: bool = True, name: str | None = None,
-          command: str | None = None, callbacks: list[Any] | None = None) -> TrainResult:
+          command: str | None = None, callbacks: list[Any] | None = None,
+          final_eval: bool = True) -> TrainResult:
     """Train PPO as configured; see the module docstring for the outputs.
 
     :param cfg: a loaded config (:func:`agents.config.load_config`).
@@ -301,18 +549,13 @@ def train(cfg: AgentConfig, out_dir: str | Path | None = None, *, timesteps: int
     :param timesteps, n_envs, seed: override the config's ``total_timesteps``, ``n_envs``
         and first seed.
     :param progress_bar: show the tqdm bar.
-    :param base_policy: the base policy of a residual config.
+    :param base_policy: the base policy of a residual config (default: the registry's).
     :param tensorboard: write TensorBoard logs.
-    :param name: the exported policy's name (default: ``ppo_<reward_mode>``, plus
-        ``_<variant>`` for a ``<Name>-v0.<variant>.toml`` config).
+    :param name: the exported policy's name (default: the output directory's name).
     :param command: the command line recorded in the manifest (default: ``sys.argv``).
     :param callbacks: extra SB3 callbacks (e.g. a wall-clock stop for comparisons).
+    :param final_eval: end with :func:`final_evaluation` (recorded in the manifest).
     """
-    import torch as th
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
-
-    import ieds_gym
-
     t = cfg.train
     total = int(timesteps if timesteps is not None else t["total_timesteps"])
     n = int(n_envs if n_envs is not None else t["n_envs"])
@@ -325,15 +568,75 @@ def train(cfg: AgentConfig, out_dir: str | Path | None = None, *, timesteps: int
     short = cfg.env_id.split("/", 1)[1]
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"{short}_seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
-    th.set_num_threads(t["torch_threads"])
-    reward_mode = ieds_gym.ENV_IDS[cfg.env_id]
-    variant = Path(cfg.source).stem.split(".", 1)[1] if "." in Path(cfg.source).stem else ""
-    name = name or f"ppo_{reward_mode}" + (f"_{variant}" if variant else "")
     command = command or " ".join(["ieds-gym train" if Path(sys.argv[0]).name == "ieds-gym"
                                    else sys.argv[0], *sys.argv[1:]])
-    started = datetime.now(UTC)
-    t0 = time.perf_counter()
+    manifest = {
+        "status": "running", "command": command, "env_id": cfg.env_id,
+        "name": name or out.resolve().name, "config": cfg.to_dict(), "config_raw": cfg.raw,
+        "seed": seed, "train_lane_seeds": [seed + i for i in range(n)],
+        "eval_seed": EVAL_SEED_OFFSET + seed, "n_envs": n, "timesteps_requested": total,
+        "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "versions": versions(), "interruptions": [],
+        "outputs": {"policy": "policy", "checkpoints": CHECKPOINTS, "tensorboard": "tb",
+                    "eval": "eval"},
+    }
+    _write_json(out / MANIFEST, manifest)
+    return _run(cfg, out, manifest, None, progress_bar=progress_bar, base_policy=base_policy,
+                tensorboard=tensorboard, callbacks=callbacks, final_eval=final_eval)
 
+
+def resume(run_dir: str | Path, *, progress_bar: bool = True, base_policy: Any = None,
+           tensorboard: bool = True, callbacks: list[Any] | None = None,
+           final_eval: bool = True) -> TrainResult:
+    """Continue the interrupted run in ``run_dir`` from its newest usable checkpoint (see
+    the module docstring for what is restored); its manifest records the interruption.
+
+    :raises ResumeError: no manifest, a finished run, or no usable checkpoint.
+    """
+    out = Path(run_dir)
+    try:
+        manifest = json.loads((out / MANIFEST).read_text())
+        raw, src, sha = (manifest["config_raw"], manifest["config"]["source"],
+                         manifest["config"]["sha256"])
+    except (OSError, ValueError, KeyError) as e:
+        raise ResumeError(f"{out / MANIFEST} cannot be read ({e}): --resume needs a run "
+                          "directory written by ieds-gym train") from e
+    if manifest.get("status") == "finished":
+        raise ResumeError(f"the run in {out} finished at {manifest['timesteps_done']} steps; "
+                          "nothing to resume (train a new run to go further)")
+    cfg = parse_config(raw, source=src, sha256=sha)
+    return _run(cfg, out, manifest, out / CHECKPOINTS, progress_bar=progress_bar,
+                base_policy=base_policy, tensorboard=tensorboard, callbacks=callbacks,
+                final_eval=final_eval)
+
+
+def _restore_evaluations(cb: Any, path: Path, upto: int) -> None:
+    """Give a resumed run's EvalCallback the evaluations made before the checkpoint."""
+    if not path.is_file():
+        return
+    with np.load(path) as d:
+        keep = d["timesteps"] <= upto
+        cb.evaluations_timesteps = d["timesteps"][keep].tolist()
+        cb.evaluations_results = d["results"][keep].tolist()
+        cb.evaluations_length = d["ep_lengths"][keep].tolist()
+    if cb.evaluations_results:
+        cb.best_mean_reward = float(np.max(np.mean(cb.evaluations_results, axis=1)))
+
+
+def _run(cfg: AgentConfig, out: Path, manifest: dict[str, Any], checkpoints: Path | None, *,
+         progress_bar: bool, base_policy: Any, tensorboard: bool,
+         callbacks: list[Any] | None, final_eval: bool) -> TrainResult:
+    """The training itself, from scratch (``checkpoints`` None) or from a checkpoint."""
+    import torch as th
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+
+    t = cfg.train
+    n, seed, total = manifest["n_envs"], manifest["seed"], manifest["timesteps_requested"]
+    short = cfg.env_id.split("/", 1)[1]
+    th.set_num_threads(t["torch_threads"])
+    t0 = time.perf_counter()
+    if cfg.residual["enabled"] and base_policy is None:
+        base_policy = residual_base(cfg)
     venv = make_training_env(cfg, n, base_policy=base_policy)
     venv.seed(seed)
     eval_env = make_training_env(cfg, 1, evaluation=True, base_policy=base_policy)
@@ -343,69 +646,77 @@ def train(cfg: AgentConfig, out_dir: str | Path | None = None, *, timesteps: int
               "training without TensorBoard logs", file=sys.stderr)
         tensorboard = False
     model = build_model(cfg, venv, seed, str(out / "tb") if tensorboard else None)
+    wall_before = 0.0
+    if checkpoints is not None:
+        rec = latest_checkpoint(checkpoints, model)
+        wall_before = rec["wall_time_s"]
+        manifest["interruptions"].append({
+            "resumed_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            "from_checkpoint": str(Path(rec["path"]).relative_to(out)),
+            "at_timesteps": int(rec["num_timesteps"]), "n_updates": int(rec["n_updates"])})
+        manifest["status"] = "running"
+        _write_json(out / MANIFEST, manifest)
+    done = int(model.num_timesteps)
 
     residual = ({"base": cfg.residual["base"], "gain": cfg.residual["gain"]}
                 if cfg.residual["enabled"] else None)
-    training_info = {"command": command, "config_source": _repo_relative(cfg.source),
-                     "config_sha256": cfg.sha256, "config_version": cfg.config_version,
-                     "seed": seed, "n_envs": n, "timesteps_requested": total}
-    export_kw = {"env_id": cfg.env_id, "env_kwargs": cfg.env, "name": name,
+    training_info = {"command": manifest["command"],
+                     "config_source": _repo_relative(cfg.source), "config_sha256": cfg.sha256,
+                     "config_version": cfg.config_version, "seed": seed, "n_envs": n,
+                     "timesteps_requested": total}
+    export_kw = {"env_id": cfg.env_id, "env_kwargs": cfg.env, "name": manifest["name"],
                  "training": training_info, "residual": residual}
-    best_dir = out / "policy_best"
-    on_best = ExportOnBest(best_dir, export_kw)
-    callbacks = [TorchThreads(t["torch_threads"]), *(callbacks or [])]
+    policy_dir = out / "policy"
+    on_best = ExportOnBest(policy_dir, export_kw)
+    ckpt = Checkpointer(out / CHECKPOINTS, t["checkpoint_freq"], wall_offset=wall_before)
+    cbs = [TorchThreads(t["torch_threads"]), ckpt, *(callbacks or [])]
     if progress_bar:
-        callbacks.append(TqdmCallback(total, desc=f"{short} seed {seed}"))
+        cbs.append(TqdmCallback(total, desc=f"{short} seed {seed}"))
     if t["eval_freq"] > 0:
-        callbacks.append(EvalCallback(
-            eval_env, callback_on_new_best=on_best, n_eval_episodes=t["n_eval_episodes"],
-            eval_freq=max(t["eval_freq"] // n, 1), log_path=str(out / "eval"),
-            best_model_save_path=str(out), deterministic=True, verbose=0))
-    if t["checkpoint_freq"] > 0:
-        callbacks.append(CheckpointCallback(max(t["checkpoint_freq"] // n, 1),
-                                            str(out / "checkpoints"), name_prefix="ppo",
-                                            save_vecnormalize=True))
-    model.learn(total, callback=CallbackList(callbacks), tb_log_name="ppo",
-                progress_bar=False)
-    wall = time.perf_counter() - t0
-
-    model.save(str(out / "final_model.zip"))
+        ev = EvalCallback(eval_env, callback_on_new_best=on_best if t["export"] == "best"
+                          else None, n_eval_episodes=t["n_eval_episodes"],
+                          eval_freq=max(t["eval_freq"] // n, 1), log_path=str(out / "eval"),
+                          deterministic=True, verbose=0)
+        ev.n_calls = done // n  # the evaluation schedule continues where it was
+        _restore_evaluations(ev, out / "eval" / "evaluations.npz", done)
+        cbs.append(ev)
+    model.learn(total - done, callback=CallbackList(cbs), tb_log_name="ppo",
+                reset_num_timesteps=checkpoints is None, progress_bar=False)
+    wall = wall_before + time.perf_counter() - t0
+    ckpt.save()  # the final state: continuable like any checkpoint
     vn = model.get_vec_normalize_env()
-    if vn is not None:
-        vn.save(str(out / "vecnormalize.pkl"))
+    finished = datetime.now(UTC).isoformat(timespec="seconds")
     training_info.update({"timesteps": int(model.num_timesteps), "wall_time_s": round(wall, 1),
                           "machine": machine_info(), "versions": versions(),
-                          "finished_utc": datetime.now(UTC).isoformat(timespec="seconds")})
-    final_dir = out / "policy_final"
-    export_policy(model, final_dir, vec_normalize=vn, **export_kw)
+                          "finished_utc": finished})
     use_best = t["export"] == "best" and on_best.best is not None
-    chosen = best_dir if use_best else final_dir
     if use_best:  # refresh the budget in the best export (it was written mid-run)
-        cfg_path = best_dir / "policy.json"
+        cfg_path = policy_dir / "policy.json"
         pj = json.loads(cfg_path.read_text())
         pj["training"] = {**training_info, "selected": "best deterministic evaluation",
                           "selected_at_timesteps": on_best.best["timesteps"]}
-        cfg_path.write_text(json.dumps(pj, indent=2) + "\n")
-    policy_dir = out / "policy"
-    if policy_dir.exists():
-        shutil.rmtree(policy_dir)
-    shutil.copytree(chosen, policy_dir)
-    manifest = {
-        "command": command, "env_id": cfg.env_id, "config": cfg.to_dict(),
-        "seed": seed, "train_lane_seeds": [seed + i for i in range(n)],
-        "eval_seed": EVAL_SEED_OFFSET + seed, "n_envs": n, "timesteps_requested": total,
-        "timesteps_done": int(model.num_timesteps), "wall_time_s": round(wall, 1),
-        "started_utc": started.isoformat(timespec="seconds"),
-        "finished_utc": training_info["finished_utc"], "versions": versions(),
-        "machine": machine_info(), "best_eval": on_best.best,
-        "exported": "best" if use_best else "final",
-        "outputs": {"policy": "policy", "final_model": "final_model.zip",
-                    "vecnormalize": "vecnormalize.pkl", "tensorboard": "tb",
-                    "eval": "eval", "checkpoints": "checkpoints"},
-    }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        _write_json(cfg_path, pj)
+    else:
+        if policy_dir.exists():
+            shutil.rmtree(policy_dir)
+        export_policy(model, policy_dir, vec_normalize=vn, **export_kw)
     venv.close()
     eval_env.close()
+    fe = None
+    if final_eval:
+        from .wrappers import ResidualPolicy
+
+        pol = load_policy(policy_dir)
+        agent = (ResidualPolicy(pol, base_policy, pol.residual_gain) if residual else pol)
+        fe = final_evaluation(agent, pol.interface_kwargs, cfg.env_id,
+                              cfg.eval_env.get("scenario", "condition1"),
+                              [EVAL_SEED_OFFSET + seed + i for i in range(t["n_eval_episodes"])])
+    manifest.update({
+        "status": "finished", "timesteps_done": int(model.num_timesteps),
+        "n_updates": int(model._n_updates), "wall_time_s": round(wall, 1),
+        "finished_utc": finished, "machine": machine_info(), "best_eval": on_best.best,
+        "exported": "best" if use_best else "final", "final_evaluation": fe})
+    _write_json(out / MANIFEST, manifest)
     return TrainResult(out, policy_dir, model, wall, manifest)
 
 
