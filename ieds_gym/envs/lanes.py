@@ -117,7 +117,7 @@ def setup_lane(cfg: EnvConfig, rng: np.random.Generator,
         speed = op.get("speed_rpm", sc.speed_rpm)
         torque = op.get("torque_nm", sc.torque_nm)
     check_operating_point(params, speed, torque)
-    p = params.lower(cfg.dt)
+    p = params.lower(cfg.dt, cfg.integrator)
     x, c, base_ext = start_state(p, speed, torque)
     window = T.moving_mean_window(params.motor.pole_pairs, speed, cfg.control_period)
     s = np.zeros(K.N_LANE)
@@ -149,6 +149,13 @@ def record_info(r: list[float]) -> dict[str, Any]:
         "F_bearing": np.array(r[L.R_FB0:L.R_FB0 + 9]).reshape(3, 3),
         "speed_rpm": r[L.R_SPEED] * RAD_S_TO_RPM, "t": r[L.R_T],
     }
+
+
+def _rng(rngs: Sequence[np.random.Generator | None], i: int) -> np.random.Generator:
+    rng = rngs[i]
+    if rng is None:  # pragma: no cover - the envs seed a lane before they start it
+        raise RuntimeError(f"lane {i} has no np_random: seed it before starting it")
+    return rng
 
 
 class Lanes:
@@ -222,7 +229,7 @@ class Lanes:
         if cfg.deterministic and not op:
             if self._cache is None:
                 i = int(lanes[0])
-                self._load(i, setup_lane(cfg, rngs[i], op))
+                self._load(i, setup_lane(cfg, _rng(rngs, i), op))
                 self._preroll(lanes[:1])
                 if self.OUT[i, K.Q_STATUS] != L.ST_OK:
                     raise self._failure(i, f"the pre-roll of scenario {cfg.scenario_name!r} "
@@ -245,7 +252,7 @@ class Lanes:
                 self.overrides[i] = None
             return
         for i in lanes:
-            self._load(int(i), setup_lane(cfg, rngs[i], op))
+            self._load(int(i), setup_lane(cfg, _rng(rngs, i), op))
         pending = lanes
         for attempt in range(MAX_REDRAWS):
             self._preroll(pending)
@@ -258,7 +265,7 @@ class Lanes:
             if attempt == MAX_REDRAWS - 1:
                 break
             for i in pending:
-                self._load(int(i), setup_lane(cfg, rngs[i], op))
+                self._load(int(i), setup_lane(cfg, _rng(rngs, i), op))
         raise self._failure(int(pending[0]), f"{MAX_REDRAWS} drawn drives all failed in the "
                                              "pre-roll")
 
