@@ -408,7 +408,7 @@ def final_evaluation(policy: Any, env_kwargs: dict[str, Any], env_id: str, scena
     specs = {"none": registry.NONE, "qpmr_ffhc": registry.get_policy("qpmr_ffhc"),
              "policy": evaluator.PolicySpec("policy", lambda: policy, dict(env_kwargs),
                                             kind="agent")}
-    rows = {k: evaluator.evaluate(sp, entry, seeds, env_id) for k, sp in specs.items()}
+    rows = {k: evaluator.evaluate_entry(sp, entry, seeds, env_id) for k, sp in specs.items()}
     evaluator.add_paired_metrics(rows)
 
     def mean(k: str) -> float:

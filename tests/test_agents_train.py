@@ -127,8 +127,10 @@ def test_train_errors_are_clear(tmp_path, capsys):
     assert run_train(_args("--config", str(cfg), "--n-envs", "1", "--out",
                            str(tmp_path / "s"))) == 2
     assert "batch_size = 16 is larger than the rollout" in capsys.readouterr().err
-    assert run_train(_args("--config", str(cfg), "--timesteps", "0")) == 2
-    assert "--timesteps = 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # argparse refuses it before any work
+        _args("--config", str(cfg), "--timesteps", "0")
+    assert e.value.code == 2
+    assert "argument --timesteps: invalid count value: '0'" in capsys.readouterr().err
     assert run_train(_args("--env", "ieds_gym/BearingForce-v0", "--config", str(cfg))) == 2
     assert "training was asked for 'ieds_gym/BearingForce-v0'" in capsys.readouterr().err
 
