@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import __version__
 from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate, finite
+from .html import write_page
 from .stats import mean_ci
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 
@@ -63,6 +64,7 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
         for name, tr in traces.items():
             if name in ("condition1", "sensor_offset"):
                 plot_spectra(tr, name, Path(out_dir) / f"spectra_{name}.png")
+        write_page(result, out_dir)  # index.html, after the figures it embeds
     return result
 
 
