@@ -260,6 +260,22 @@ def cmd_train(args: argparse.Namespace | list[str]) -> int:
     return run_train(targs, base_policy=base)
 
 
+def cmd_list(args: argparse.Namespace) -> int:
+    from .evaluation import catalog as C
+
+    rows = {"envs": C.env_rows, "entries": C.entry_rows, "scenarios": C.scenario_rows,
+            "policies": lambda: C.policy_rows(builtin_policies())}
+    if args.what == "observation":
+        print(C.observation_table())
+        return 0
+    sections = [args.what] if args.what else list(C.SECTIONS)
+    for i, name in enumerate(sections):
+        if len(sections) > 1:
+            print(("\n" if i else "") + f"{name}:")
+        print(C.format_rows(C.HEADERS[name], rows[name]()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -306,11 +322,20 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", type=int, nargs="+", default=None)
     ev.add_argument("--out", default="out/evaluate")
     ev.set_defaults(func=cmd_evaluate)
+    ls = sub.add_parser("list", help="list env ids, policies, suite entries or scenarios")
+    ls.add_argument("what", nargs="?",
+                    choices=["envs", "policies", "entries", "scenarios", "observation"],
+                    help="one section (default: the first four; observation: the layout of "
+                    "the observation vector as a markdown table)")
+    ls.set_defaults(func=cmd_list)
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    from ._compile_notice import install
+
+    install()  # one line when the kernels compile on first use, and how long it took
     if argv[:1] == ["train"]:  # its own parser (see build_parser)
         return cmd_train(argv[1:])
     args = build_parser().parse_args(argv)
