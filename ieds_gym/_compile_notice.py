@@ -28,12 +28,6 @@ def _write(text: str) -> None:
         pass
 
 
-def _cache_dir() -> str:
-    import numba
-
-    return str(numba.config.CACHE_DIR or "beside the sources")
-
-
 def _report() -> None:
     if _state["n"]:
         _write(f"ieds-gym: compiled {_state['n']} numba kernel(s) in {_state['total']:.1f} s "
@@ -50,8 +44,8 @@ def install(stream: TextIO | None = None) -> None:
         def on_start(self, ev: Any) -> None:
             if _state["depth"] == 0:
                 if _state["n"] == 0:
-                    _write("ieds-gym: compiling numba kernels on first use (about 30 s once per "
-                           f"source version; cache: {_cache_dir()}) ...")
+                    _write("ieds-gym: compiling numba kernels on first use (about 30 s, once "
+                           "per source version) ...")
                 _state["t0"] = time.perf_counter()
             _state["depth"] += 1
 

@@ -7,6 +7,7 @@ README's "Submitting a policy" section tells a user to do.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import shlex
@@ -143,3 +144,68 @@ def test_first_simulate_says_it_compiles(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stderr.splitlines()[0].startswith("ieds-gym: compiling numba kernels on first use")
     assert re.search(r"ieds-gym: compiled \d+ numba kernel\(s\) in \d+\.\d s", r.stderr)
+
+
+# ------------------------------------------------------------------ policy specs -------
+USER_MODULE = '''
+import numpy as np
+
+
+class PRipple:
+    """Proportional on the measured current ripple (d and q)."""
+
+    def __init__(self, gain=2.0):
+        self.gain = gain
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(observation)
+        a = -self.gain * (obs[:, 0:2] - obs[:, 2:4])
+        return np.clip(a, -1, 1).astype(np.float32), state
+
+
+class NoKeywords:
+    def predict(self, obs):
+        return np.zeros((len(obs), 2), np.float32)
+'''
+
+
+@pytest.fixture()
+def user_dir(tmp_path, monkeypatch):
+    """A user's folder: ``mypkg/pctrl.py`` and ``ctrl.py``, and the cwd set to it."""
+    (tmp_path / "mypkg").mkdir()
+    (tmp_path / "mypkg" / "__init__.py").write_text("")
+    (tmp_path / "mypkg" / "pctrl.py").write_text(USER_MODULE)
+    (tmp_path / "ctrl.py").write_text(USER_MODULE)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    for m in [m for m in sys.modules if m == "mypkg" or m.startswith("mypkg.")]:
+        monkeypatch.delitem(sys.modules, m)
+    return tmp_path
+
+
+def test_spec_forms_and_their_errors(user_dir):
+    from ieds_gym.evaluation import specs as S
+    from ieds_gym.evaluation.evaluator import PolicyError
+
+    assert S.split_name("mine=mypkg.pctrl:PRipple") == ("mine", "mypkg.pctrl:PRipple")
+    assert S.split_name("mypkg.pctrl:PRipple") == (None, "mypkg.pctrl:PRipple")
+    assert S.split_name("./a=b/ctrl.py:PRipple") == (None, "./a=b/ctrl.py:PRipple")
+    with pytest.raises(PolicyError, match="allowed characters"):
+        S.split_name("my ctrl=ctrl.py:PRipple")
+    obj, origin = S.import_object("mypkg.pctrl:PRipple")  # cwd on the path, no PYTHONPATH
+    assert obj.__name__ == "PRipple" and origin == user_dir / "mypkg" / "pctrl.py"
+    obj, origin = S.import_object("ctrl.py:PRipple")
+    assert obj.__name__ == "PRipple" and origin == user_dir / "ctrl.py"
+    assert S.sha256_path(origin) == hashlib.sha256(USER_MODULE.encode()).hexdigest()
+    with pytest.raises(PolicyError, match=r"no module named 'nopkg' in the current directory"):
+        S.import_object("nopkg.ctrl:X")
+    with pytest.raises(PolicyError, match=r"has no 'Nope'; candidates .*\['NoKeywords', "
+                                          r"'PRipple'\]"):
+        S.import_object("ctrl.py:Nope")
+    with pytest.raises(PolicyError, match="name the object, ctrl.py:OBJECT"):
+        S.import_object("ctrl.py")
+    pol = S.instantiate(S.import_object("ctrl.py:NoKeywords")[0], "nk")
+    with pytest.raises(PolicyError, match=r"NoKeywords.predict\(obs\) cannot take .*expected "
+                                          r"predict\(self, observation, state=None"):
+        S.check_predict(pol, "nk")
+    S.check_predict(S.instantiate(S.import_object("ctrl.py:PRipple")[0], "p"), "p")
