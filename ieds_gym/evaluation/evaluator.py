@@ -41,6 +41,10 @@ class PolicySpec:
             ``max_voltage``); the suite sets scenario, duration, randomisation and records.
         kind: "reference", "classical", "agent" or "user".
         source: where it comes from (module, path, command).
+        spec: what was run, as a user types it (``module:object``, ``file.py:Object``, a
+            model path; :mod:`ieds_gym.evaluation.specs`); default: ``source``.
+        hash: SHA-256 of the file that defines the policy, or of its weights.
+        trained_on: for a trained policy, what it was trained on (env id, scenario).
     """
 
     name: str
@@ -48,6 +52,9 @@ class PolicySpec:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     kind: str = "classical"
     source: str = ""
+    spec: str = ""
+    hash: str = ""
+    trained_on: str = ""
 
 
 class ZeroPolicy:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import platform
 import time
@@ -22,12 +23,17 @@ ENV_ID = "ieds_gym/TorqueRipple-v0"
 
 def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
                     seeds: Sequence[int] = EVAL_SEEDS, out_dir: str | Path | None = None,
-                    env_id: str = ENV_ID, progress: bool = True) -> dict[str, Any]:
+                    env_id: str = ENV_ID, progress: bool = True,
+                    fixed: dict[str, dict[str, list[dict[str, Any]]]] | None = None
+                    ) -> dict[str, Any]:
     """Evaluate every policy on every entry and seed; aggregate; write the outputs.
 
     ``policies`` must contain "none" (no compensation) and should contain "qpmr_ffhc"
-    (the normalised score's reference).
+    (the normalised score's reference). ``fixed``: per-entry, per-policy rows that are taken
+    as they are instead of run (the published table's, :mod:`ieds_gym.evaluation.published`);
+    the policies that were run are then marked ``"added": true`` in ``overall``.
     """
+    fixed = fixed or {}
     names = [p.name for p in policies]
     if "none" not in names:
         raise ValueError("policies must include 'none' (no compensation): reductions and "
@@ -38,13 +44,18 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(policies) * len(entries), desc="leaderboard", unit="run")
+        n_fixed = sum(p.name in fixed.get(e.name, {}) for p in policies for e in entries)
+        bar = tqdm(total=len(policies) * len(entries) - n_fixed, desc="leaderboard",
+                   unit="run")
     t0 = time.perf_counter()
     per_entry: dict[str, dict[str, list[dict[str, Any]]]] = {}
     traces: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for entry in entries:
         rows: dict[str, list[dict[str, Any]]] = {}
         for spec in policies:
+            if spec.name in fixed.get(entry.name, {}):
+                rows[spec.name] = copy.deepcopy(fixed[entry.name][spec.name])
+                continue
             if bar is not None:
                 bar.set_postfix_str(f"{spec.name} @ {entry.name}")
             rows[spec.name] = evaluate(spec, entry, seeds, env_id,
@@ -59,6 +70,9 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
     wall = time.perf_counter() - t0
     result = aggregate(per_entry, policies, entries, seeds, env_id)
     result["meta"]["wall_s"] = round(wall, 1)
+    if fixed:
+        for o in result["overall"]:
+            o["added"] = not all(o["policy"] in fixed.get(e.name, {}) for e in entries)
     if out_dir is not None:
         write_outputs(result, per_entry, policies, entries, Path(out_dir))
         for name, tr in traces.items():
@@ -82,7 +96,8 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
                     continue
                 m, lo, hi = mean_ci(vals)
                 records.append({
-                    "policy": spec.name, "kind": spec.kind, "scenario": entry.name,
+                    "policy": spec.name, "kind": spec.kind, "spec": spec.spec or spec.source,
+                    "hash": spec.hash, "scenario": entry.name,
                     "group": entry.group, "metric": metric, "unit": unit, "mean": m,
                     "ci95_low": lo, "ci95_high": hi, "n_seeds": len(vals),
                     "n_diverged": n_div, "seeds": [int(s) for s in seeds], "env_id": env_id,
@@ -95,7 +110,8 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
                       for r in per_entry[e.name][spec.name]])
         n_div = sum(r["diverged"] for e in entries for r in per_entry[e.name][spec.name])
         row = {"policy": spec.name, "kind": spec.kind, "source": spec.source,
-               "n_diverged": n_div}
+               "spec": spec.spec or spec.source, "hash": spec.hash,
+               "trained_on": spec.trained_on, "n_diverged": n_div}
         if scores:
             row["score_iqm"], row["score_ci95_low"], row["score_ci95_high"] = \
                 mean_ci(scores, statistic="iqm")
