@@ -15,6 +15,7 @@ from typing import Any
 
 from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec
 from ieds_gym.evaluation.registry import get_policy
+from ieds_gym.evaluation.specs import sha256_path
 
 from .policy_io import load_policy
 
@@ -42,8 +43,20 @@ def policies() -> list[PolicySpec]:
             return agent
 
         out.append(PolicySpec(d.name, make, pol.interface_kwargs, kind="agent",
-                              source=f"agents/models/{d.name}"))
+                              source=f"agents/models/{d.name}", spec=d.name,
+                              hash=sha256_path(d), trained_on=trained_on(pol.config)))
     return out
+
+
+def trained_on(config: dict[str, Any]) -> str:
+    """What an exported policy was trained on, from its ``policy.json``, with the command."""
+    kw, tr = config.get("env_kwargs", {}), config.get("training", {})
+    what = [config.get("env_id", "?"), f"scenario {kw.get('scenario', '?')}"]
+    if kw.get("domain_randomization"):
+        what.append("domain randomisation")
+    if tr.get("timesteps"):
+        what.append(f"{tr['timesteps']} steps")
+    return ", ".join(what) + (f" ({tr['command']})" if tr.get("command") else "")
 
 
 def load_model(path: Path) -> PolicySpec:
@@ -80,4 +93,4 @@ def train_command(argv: list[str]) -> int:
     return run_train(targs, base_policy=base)
 
 
-__all__ = ["MODELS", "load_model", "policies", "train_command"]
+__all__ = ["MODELS", "load_model", "policies", "train_command", "trained_on"]

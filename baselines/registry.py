@@ -8,16 +8,20 @@ imports this package.
 from __future__ import annotations
 
 from functools import partial
+from pathlib import Path
 
 from ieds_gym.evaluation.evaluator import PolicySpec
+from ieds_gym.evaluation.specs import sha256_path
 
 from .policies import CONTROLLER_NAMES, make_policy
 
 
 def policies() -> list[PolicySpec]:
     """One spec per named controller of :data:`baselines.policies.CONTROLLER_NAMES`."""
+    code = sha256_path(Path(__file__).resolve().parent)  # the controllers are this package
     return [PolicySpec(name, partial(make_policy, name), kind="classical",
-                       source=f"baselines.policies.make_policy({name!r})")
+                       source=f"baselines.policies.make_policy({name!r})", spec=name,
+                       hash=code)
             for name in CONTROLLER_NAMES]
 
 

@@ -80,53 +80,134 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from .evaluation import registry
-    from .evaluation.report import run_leaderboard
-    from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
-
-    seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
-    entries = get_entries(args.scenarios, quick=args.quick)
-    specs = registry.select(args.policies, args.user_policy or ())
-    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet)
     from pathlib import Path
 
+    from .evaluation import published as P
+    from .evaluation import registry
+    from .evaluation.report import ENV_ID, run_leaderboard
+    from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, get_entries
+
+    subset = [f for f, v in (("--quick", args.quick), ("--seeds", args.seeds),
+                             ("--scenarios", args.scenarios), ("--policies", args.policies))
+              if v]
+    fixed = None
+    if args.publish and (subset or args.user_policy or args.against_published):
+        extra = subset + [f for f, v in (("--user-policy", args.user_policy),
+                                         ("--against-published", args.against_published)) if v]
+        raise ValueError("--publish writes the published table from the full leaderboard of "
+                         f"the built-in policies: drop {extra}")
+    if args.against_published:
+        if not args.user_policy:
+            raise ValueError("--against-published ranks new policies in the published table: "
+                             "give them with --user-policy [NAME=]SPEC")
+        if subset:
+            raise ValueError(f"--against-published runs the published entries and seeds: drop "
+                             f"{subset}")
+        pub = P.load_published(args.published)
+        for note in P.check_meta(pub, ENV_ID):
+            print(note)
+        entries = get_entries(pub["meta"]["entries"])
+        seeds = pub["meta"]["seeds"]
+        new = [registry.user_policy(u) for u in args.user_policy]
+        taken = {o["policy"] for o in pub["overall"]}
+        clash = [s.name for s in new if s.name in taken]
+        if clash or len({s.name for s in new}) < len(new):
+            raise ValueError(f"policy names {clash or [s.name for s in new]} are taken: name "
+                             "each with NAME=SPEC, e.g. --user-policy mine=mypkg.ctrl:Ctrl")
+        print(f"checking the published table ({len(entries)} entries, seeds {seeds[0]}-"
+              f"{seeds[-1]}) against this environment: no compensation, one seed per entry")
+        P.check_physics(pub, entries, ENV_ID)
+        specs = P.published_specs(pub) + new
+        fixed = pub["per_seed"]
+    else:
+        seeds = args.seeds or (QUICK_SEEDS if args.quick else EVAL_SEEDS)
+        entries = get_entries(args.scenarios, quick=args.quick)
+        specs = registry.select(args.policies, args.user_policy or ())
+    res = run_leaderboard(specs, entries, seeds, args.out, progress=not args.quiet, fixed=fixed)
     md = (Path(args.out) / "leaderboard.md").read_text()
     print(md.split("## Te peak-to-peak reduction")[0] if not args.full else md)
-    print(f"{len(specs)} policies x {len(entries)} entries x {len(seeds)} seeds in "
-          f"{res['meta']['wall_s']:.0f} s; tables and figures in {args.out}/")
+    n_run = len(specs) - (len(specs) - len(args.user_policy) if fixed else 0)
+    print(f"{n_run} policies run x {len(entries)} entries x {len(seeds)} seeds in "
+          f"{res['meta']['wall_s']:.0f} s; tables and figures in {args.out}/ (open "
+          f"{args.out}/index.html in a browser)")
+    if args.publish:
+        print(f"published table written to {P.publish(args.out)}")
     return 0
+
+
+def _summary(rows: list[dict]) -> dict[str, dict[str, float]]:
+    """Mean [95 % CI] over seeds of every metric of the per-seed ``rows`` (diverged dropped)."""
+    from .evaluation.stats import mean_ci
+
+    keys: dict[str, None] = {}
+    for r in rows:
+        if not r["diverged"]:
+            keys.update(dict.fromkeys(k for k in r if k not in ("seed", "diverged", "reason")))
+    out = {}
+    for k in keys:
+        m, lo, hi = mean_ci([r[k] for r in rows if k in r])
+        out[k] = {"mean": m, "ci95_low": lo, "ci95_high": hi}
+    return out
+
+
+def _interval(v: dict[str, float] | None, digits: int) -> str:
+    if not v:
+        return "-"
+    return f"{v['mean']:.{digits}f} [{v['ci95_low']:.{digits}f}, {v['ci95_high']:.{digits}f}]"
+
+
+#: Seeds below which ``evaluate`` warns that the intervals are wide.
+MIN_SEEDS = 5
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
+    from .evaluation import published as P
     from .evaluation import registry
     from .evaluation.evaluator import add_paired_metrics, evaluate
-    from .evaluation.stats import mean_ci
     from .evaluation.suite import EVAL_SEEDS, get_entries
 
     specs = {s.name: s for s in registry.policies()}
     spec = specs.get(args.policy) or registry.user_policy(args.policy)
     entry = get_entries([args.scenario])[0]
     seeds = args.seeds or EVAL_SEEDS[:3]
+    try:  # the best classical reference of the published table
+        best = P.best_classical(P.load_published())
+    except P.PublishedMismatch:
+        best = "speed_resonant"
+    refs = ["none"] + ([] if args.no_references else ["qpmr_ffhc", best])
+    refs = [n for n in dict.fromkeys(refs) if n in specs and n != spec.name]
     rows = {spec.name: evaluate(spec, entry, seeds)}
-    if spec.name != "none":
-        rows["none"] = evaluate(specs["none"], entry, seeds)
+    rows.update({n: evaluate(specs[n], entry, seeds) for n in refs})
     add_paired_metrics(rows)
-    out = {"policy": spec.name, "scenario": entry.name, "seeds": list(seeds),
-           "per_seed": rows[spec.name], "summary": {}}
-    keys = [k for k in rows[spec.name][0] if k not in ("seed", "diverged", "reason")] \
-        if not rows[spec.name][0]["diverged"] else []
+    summaries = {n: _summary(r) for n, r in rows.items()}
+    out = {"policy": spec.name, "spec": spec.spec or spec.source, "hash": spec.hash,
+           "kind": spec.kind, "scenario": entry.name, "seeds": list(seeds),
+           "per_seed": rows[spec.name], "summary": summaries[spec.name],
+           "references": {n: summaries[n] for n in refs}}
     print(f"{spec.name} on {entry.name}, seeds {list(seeds)}: mean [95 % CI]")
-    for k in keys:
-        vals = [r[k] for r in rows[spec.name] if k in r]
-        m, lo, hi = mean_ci(vals)
-        out["summary"][k] = {"mean": m, "ci95_low": lo, "ci95_high": hi}
-        print(f"  {k:22s} {m:10.4f}  [{lo:.4f}, {hi:.4f}]")
+    for k, v in summaries[spec.name].items():
+        print(f"  {k:22s} {v['mean']:10.4f}  [{v['ci95_low']:.4f}, {v['ci95_high']:.4f}]")
     n_div = sum(r["diverged"] for r in rows[spec.name])
     if n_div:
         print(f"  diverged on {n_div} seed(s): {[r['reason'] for r in rows[spec.name]]}")
+    print("\nbeside the references on the same seeds (mean [95 % CI]):")
+    table = [(n + (" (best classical)" if n == best else ""),
+              _interval(summaries[n].get("Te_pp"), 3),
+              _interval(summaries[n].get("Te_pp_reduction_pct"), 1),
+              _interval(summaries[n].get("score"), 2)) for n in rows]
+    from .analysis.simulate import format_table
+
+    print(format_table(table, ("policy", "Te p-p [N·m]", "reduction vs none [%]",
+                               "score (1 = QPMR+FFHC)")))
+    if len(seeds) < MIN_SEEDS:
+        how = (f"ieds-gym leaderboard --user-policy {spec.name}={spec.spec} --against-published"
+               if spec.kind == "user" else f"ieds-gym leaderboard --policies {spec.name}")
+        print(f"warning: {len(seeds)} seed(s) give wide intervals (use --seeds with at least "
+              f"{MIN_SEEDS}); the published table ({len(EVAL_SEEDS)} seeds, every suite entry) "
+              f"for this policy: {how}")
     path = Path(args.out)
     path.mkdir(parents=True, exist_ok=True)
     (path / f"evaluate_{spec.name}_{entry.name}.json").write_text(json.dumps(out, indent=1))
@@ -142,10 +223,12 @@ def cmd_train(argv: list[str]) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    from .analysis.simulate import format_table
     from .evaluation import catalog as C
+    from .evaluation import registry
 
     rows = {"envs": C.env_rows, "entries": C.entry_rows, "scenarios": C.scenario_rows,
-            "policies": lambda: C.policy_rows(builtin_policies())}
+            "policies": lambda: C.policy_rows(registry.policies())}
     if args.what == "observation":
         print(C.observation_table())
         return 0
@@ -153,63 +236,135 @@ def cmd_list(args: argparse.Namespace) -> int:
     for i, name in enumerate(sections):
         if len(sections) > 1:
             print(("\n" if i else "") + f"{name}:")
-        print(C.format_rows(C.HEADERS[name], rows[name]()))
+        table = format_table(rows[name](), C.HEADERS[name])
+        print("\n".join(ln.rstrip() for ln in table.splitlines()))
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="ieds-gym", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-    sp = sub.add_parser("simulate", help="simulate a scenario and write signals, summary, figures")
+DESCRIPTION = """\
+ieds-gym: a Gymnasium benchmark where reinforcement-learning agents and classical controllers
+compete at suppressing harmonic torque ripple in an electric-vehicle drive (PMSM, inverter,
+field-oriented control at 10 kHz, two-stage helical gearbox; Cui et al., Actuators 2025)."""
+
+EPILOG = """\
+typical use:
+  ieds-gym list                                   what exists: envs, policies, entries, scenarios
+  ieds-gym evaluate --policy qpmr_ffhc            one policy on Condition 1, beside the references
+  ieds-gym evaluate --policy mine=ctrl.py:MyController --seeds 20000 20001 20002 20003 20004
+  ieds-gym leaderboard --quick --out out/lb       every built-in policy, reduced suite (minutes)
+  ieds-gym leaderboard --user-policy mine=mypkg.ctrl:MyController --against-published
+  ieds-gym train --help                           train a PPO agent
+A policy spec is [NAME=]module:object, [NAME=]path/to/file.py:Object or [NAME=]MODEL_DIR; run
+from the folder that holds your module (no PYTHONPATH needed). 'ieds-gym COMMAND --help' gives
+each command's options with their defaults."""
+
+SPEC_HELP = ("[NAME=]module:object, [NAME=]path/to/file.py:Object or [NAME=]MODEL_DIR (NAME "
+             "sets the row name)")
+
+
+class _Defaults(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows ``(default: X)`` where there is one (not for flags or unset options, whose help
+    says what happens without them)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default in (None, False) or action.required:
+            return action.help
+        return super()._get_help_string(action)
+
+
+def _parser(sub: argparse._SubParsersAction, name: str, help: str) -> argparse.ArgumentParser:
+    return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
+                          formatter_class=_Defaults)
+
+
+def build_parser(policy_names: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The command line. ``policy_names`` (the registry's, asked only for ``--help``, since
+    loading the registry costs seconds) are shown as the choices of ``--policies``."""
+    from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, default_suite
+
+    entry_names = [e.name for e in default_suite()]
+    known = (f"; registered: {', '.join(policy_names)}" if policy_names else
+             " (ieds-gym list policies)")
+    seeds = f"{EVAL_SEEDS[0]}-{EVAL_SEEDS[-1]}"
+    ap = argparse.ArgumentParser(prog="ieds-gym", description=DESCRIPTION, epilog=EPILOG,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sp = _parser(sub, "simulate", "simulate a scenario and write signals, summary and figures")
     sp.add_argument("--scenario", default="condition1",
-                    choices=["condition1", "condition2", "sensor_offset", "op"])
-    sp.add_argument("--speed-rpm", type=float, default=None)
-    sp.add_argument("--torque-nm", type=float, default=None, help="motor-side load torque")
-    sp.add_argument("--duration", type=float, default=None, help="simulated time [s]")
+                    choices=["condition1", "condition2", "sensor_offset", "op"],
+                    help="what to simulate (op: an operating point, with --speed-rpm and "
+                    "--torque-nm)")
+    sp.add_argument("--speed-rpm", type=float, default=None, help="motor speed [rpm]")
+    sp.add_argument("--torque-nm", type=float, default=None, help="motor-side load torque [N·m]")
+    sp.add_argument("--duration", type=float, default=None,
+                    help="simulated time [s] (default: the scenario's own)")
     sp.add_argument("--dt", type=float, default=10e-6, help="integration step [s]")
-    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--seed", type=int, default=0, help="seed of the closed-loop run")
     sp.add_argument("--offset-a", type=float, default=None,
-                    help="sensor_offset scenario: phase-A sensor offset [A]")
+                    help="sensor_offset scenario: phase-A sensor offset [A] (default: 5 A)")
     sp.add_argument("--controller", default="none",
                     help="a registered classical policy, e.g. qpmr, ffhc, qpmr_ffhc "
-                         "(ieds-gym leaderboard lists them)")
-    sp.add_argument("--out", default="out/simulate")
-    sp.add_argument("--no-figures", action="store_true")
+                         "(ieds-gym list policies)")
+    sp.add_argument("--out", default="out/simulate", help="output folder")
+    sp.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=cmd_simulate)
 
-    lb = sub.add_parser("leaderboard", help="evaluate every policy on the frozen suite")
-    lb.add_argument("--out", default="out/leaderboard")
+    lb = _parser(sub, "leaderboard", "evaluate policies on the frozen suite and write the "
+                 "tables, figures and index.html")
+    lb.add_argument("--out", default="out/leaderboard", help="output folder")
     lb.add_argument("--quick", action="store_true",
                     help="reduced suite (5 entries, 3 seeds): minutes on a laptop")
-    lb.add_argument("--seeds", type=int, nargs="+", default=None)
-    lb.add_argument("--scenarios", nargs="+", default=None, help="suite entries (default all)")
-    lb.add_argument("--policies", nargs="+", default=None,
-                    help="built-in policies to include (none and qpmr_ffhc are always in)")
-    lb.add_argument("--user-policy", action="append", default=None,
-                    help="module:object or a saved model path; repeatable")
+    lb.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                    help=f"evaluation seeds (default: the published {seeds}; --quick: "
+                    f"{QUICK_SEEDS[0]}-{QUICK_SEEDS[-1]})")
+    lb.add_argument("--scenarios", nargs="+", default=None, choices=entry_names,
+                    metavar="ENTRY", help="suite entries (default: all; ieds-gym list entries): "
+                    + ", ".join(entry_names))
+    lb.add_argument("--policies", nargs="+", default=None, metavar="NAME",
+                    choices=list(policy_names) if policy_names else None,
+                    help="built-in policies to include (default: all; none and qpmr_ffhc are "
+                    f"always in){known}")
+    lb.add_argument("--user-policy", action="append", default=None, metavar="SPEC",
+                    help=f"a policy of yours, repeatable: {SPEC_HELP}")
+    lb.add_argument("--against-published", action="store_true",
+                    help="run only the --user-policy policies and rank them in the published "
+                    "table of this suite (same entries and seeds; the env must match)")
+    lb.add_argument("--published", default=None, metavar="FILE",
+                    help="the table --against-published ranks in (default: the package's "
+                    "published table of this suite)")
+    lb.add_argument("--publish", action="store_true",
+                    help="after a full run of the built-in policies, write the published table "
+                    "into the package (maintainers)")
     lb.add_argument("--full", action="store_true", help="print every table")
-    lb.add_argument("--quiet", action="store_true")
+    lb.add_argument("--quiet", action="store_true", help="no progress bar")
     lb.set_defaults(func=cmd_leaderboard)
 
-    # the train options live in agents.train; parsed there so that other commands do not pay
-    # for importing stable-baselines3 and torch
+    # the train options live with the registered trainer (agents.train); parsed there so that
+    # other commands do not pay for importing stable-baselines3 and torch
     tr = sub.add_parser("train", add_help=False,
                         help="train a PPO agent (stable-baselines3); --help lists its options")
     tr.set_defaults(func=lambda args: cmd_train([]))
 
-    ev = sub.add_parser("evaluate", help="one policy's metrics on one suite entry")
-    ev.add_argument("--policy", required=True,
-                    help="built-in name, module:object, or a saved model path")
-    ev.add_argument("--scenario", default="condition1")
-    ev.add_argument("--seeds", type=int, nargs="+", default=None)
-    ev.add_argument("--out", default="out/evaluate")
+    ev = _parser(sub, "evaluate", "one policy on one suite entry, beside the reference "
+                 "policies on the same seeds")
+    ev.add_argument("--policy", required=True, metavar="SPEC",
+                    help=f"a built-in name{known}, or {SPEC_HELP}")
+    ev.add_argument("--scenario", default="condition1", choices=entry_names, metavar="ENTRY",
+                    help="suite entry: " + ", ".join(entry_names))
+    ev.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                    help=f"seeds (default: {EVAL_SEEDS[0]}-{EVAL_SEEDS[2]}; fewer than "
+                    f"{MIN_SEEDS} give wide intervals)")
+    ev.add_argument("--no-references", action="store_true",
+                    help="run no compensation only, not QPMR+FFHC and the best classical")
+    ev.add_argument("--out", default="out/evaluate", help="output folder")
     ev.set_defaults(func=cmd_evaluate)
-    ls = sub.add_parser("list", help="list env ids, policies, suite entries or scenarios")
+
+    ls = _parser(sub, "list", "list env ids, policies, suite entries or scenarios")
     ls.add_argument("what", nargs="?",
                     choices=["envs", "policies", "entries", "scenarios", "observation"],
-                    help="one section (default: the first four; observation: the layout of "
-                    "the observation vector as a markdown table)")
+                    help="one section (default: the first four; observation: the layout of the "
+                    "observation vector as a markdown table)")
     ls.set_defaults(func=cmd_list)
     return ap
 
@@ -221,7 +376,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     install()  # one line when the kernels compile on first use, and how long it took
     if argv[:1] == ["train"]:  # its own parser (see build_parser)
         return cmd_train(argv[1:])
-    args = build_parser().parse_args(argv)
+    names = None
+    if {"-h", "--help"} & set(argv) and argv[:1] in (["leaderboard"], ["evaluate"]):
+        from .evaluation import registry
+
+        names = registry.names()  # the choices are shown only where asked for (seconds)
+    args = build_parser(names).parse_args(argv)
     try:
         return int(args.func(args))
     except (ParameterError, ValueError, FileNotFoundError) as e:

@@ -94,9 +94,9 @@ def test_user_policy_entry_point_and_bad_inputs(tmp_path):
     assert rows[0]["comp_rms"] > 0
     with pytest.raises(PolicyError, match=r"action of shape \(1, 3\); the env expects \(1, 2\)"):
         evaluate(PolicySpec("bad", WrongShape), TINY, [5])
-    with pytest.raises(PolicyError, match="cannot import"):
+    with pytest.raises(PolicyError, match="has no .Missing.; candidates"):
         user_policy("tests.test_leaderboard:Missing")
-    with pytest.raises(PolicyError, match="neither an existing model path"):
+    with pytest.raises(PolicyError, match="unknown policy .*nor an existing model path"):
         user_policy(str(tmp_path / "no_such_model"))
     with pytest.raises(ValueError, match="must include 'none'"):
         run_leaderboard([PolicySpec("x", ZeroPolicy)], [TINY], [1], progress=False)

@@ -8,6 +8,7 @@ README's "Submitting a policy" section tells a user to do.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
 import shlex
@@ -147,40 +148,82 @@ def test_first_simulate_says_it_compiles(tmp_path):
 
 
 # ------------------------------------------------------------------ policy specs -------
-USER_MODULE = '''
+def _readme_section() -> str:
+    text = (ROOT / "README.md").read_text()
+    start = text.index("### Submitting a policy")
+    return text[start:text.index("\n## ", start)]
+
+
+def readme_module() -> str:
+    """The user module of the README's "Submitting a policy" section, as written there."""
+    block = re.search(r"```python\n# mypkg/pctrl.py\n(.*?)```", _readme_section(), re.S)
+    assert block, "the README's section shows mypkg/pctrl.py"
+    return block.group(1)
+
+
+def readme_commands() -> list[str]:
+    """Every command of the section's bash blocks, in order."""
+    blocks = re.findall(r"```bash\n(.*?)```", _readme_section(), re.S)
+    return [ln.strip() for b in blocks for ln in b.splitlines() if ln.strip()]
+
+
+#: The README's commands, each run as written by a test below (asserted equal to the README).
+LIST_ALL = "ieds-gym list"
+EVALUATE_MINE = ("ieds-gym evaluate --policy mine=mypkg.pctrl:PRipple --seeds 20000 20001 20002 "
+                 "20003 20004")
+AGAINST_PUBLISHED = ("ieds-gym leaderboard --user-policy mine=mypkg.pctrl:PRipple "
+                     "--against-published --out out/mine")
+
+EXTRA_MODULE = '''
 import numpy as np
-
-
-class PRipple:
-    """Proportional on the measured current ripple (d and q)."""
-
-    def __init__(self, gain=2.0):
-        self.gain = gain
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.atleast_2d(observation)
-        a = -self.gain * (obs[:, 0:2] - obs[:, 2:4])
-        return np.clip(a, -1, 1).astype(np.float32), state
 
 
 class NoKeywords:
     def predict(self, obs):
         return np.zeros((len(obs), 2), np.float32)
+
+
+class TenVolts:
+    """Written for the 10 V default; declares a 2 V env to show the refusal."""
+
+    env_kwargs = {"max_voltage": 2.0}
+
+    def set_env_config(self, config):
+        if config.max_voltage != 10.0:
+            raise ValueError(f"tuned for max_voltage 10 V, got {config.max_voltage} V")
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.zeros((len(observation), 2), np.float32), state
 '''
+
+
+def _make_user_folder(root: Path) -> Path:
+    (root / "mypkg").mkdir()
+    (root / "mypkg" / "__init__.py").write_text("")
+    (root / "mypkg" / "pctrl.py").write_text(readme_module())
+    (root / "extra.py").write_text(EXTRA_MODULE)
+    return root
+
+
+@pytest.fixture(scope="module")
+def user_folder(tmp_path_factory) -> Path:
+    """A user's folder holding the README's ``mypkg/pctrl.py`` and ``extra.py``."""
+    return _make_user_folder(tmp_path_factory.mktemp("user"))
 
 
 @pytest.fixture()
 def user_dir(tmp_path, monkeypatch):
-    """A user's folder: ``mypkg/pctrl.py`` and ``ctrl.py``, and the cwd set to it."""
-    (tmp_path / "mypkg").mkdir()
-    (tmp_path / "mypkg" / "__init__.py").write_text("")
-    (tmp_path / "mypkg" / "pctrl.py").write_text(USER_MODULE)
-    (tmp_path / "ctrl.py").write_text(USER_MODULE)
+    """The same, as the current directory of this process (for in-process checks)."""
+    _make_user_folder(tmp_path)
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
     for m in [m for m in sys.modules if m == "mypkg" or m.startswith("mypkg.")]:
         monkeypatch.delitem(sys.modules, m)
     return tmp_path
+
+
+def test_readme_commands_are_the_tested_ones():
+    assert readme_commands() == [LIST_ALL, EVALUATE_MINE, AGAINST_PUBLISHED]
 
 
 def test_spec_forms_and_their_errors(user_dir):
@@ -191,21 +234,185 @@ def test_spec_forms_and_their_errors(user_dir):
     assert S.split_name("mypkg.pctrl:PRipple") == (None, "mypkg.pctrl:PRipple")
     assert S.split_name("./a=b/ctrl.py:PRipple") == (None, "./a=b/ctrl.py:PRipple")
     with pytest.raises(PolicyError, match="allowed characters"):
-        S.split_name("my ctrl=ctrl.py:PRipple")
+        S.split_name("my ctrl=extra.py:TenVolts")
     obj, origin = S.import_object("mypkg.pctrl:PRipple")  # cwd on the path, no PYTHONPATH
     assert obj.__name__ == "PRipple" and origin == user_dir / "mypkg" / "pctrl.py"
-    obj, origin = S.import_object("ctrl.py:PRipple")
-    assert obj.__name__ == "PRipple" and origin == user_dir / "ctrl.py"
-    assert S.sha256_path(origin) == hashlib.sha256(USER_MODULE.encode()).hexdigest()
+    obj, origin = S.import_object("mypkg/pctrl.py:PRipple")
+    assert obj.__name__ == "PRipple" and origin == user_dir / "mypkg" / "pctrl.py"
+    assert S.sha256_path(origin) == hashlib.sha256(readme_module().encode()).hexdigest()
     with pytest.raises(PolicyError, match=r"no module named 'nopkg' in the current directory"):
         S.import_object("nopkg.ctrl:X")
     with pytest.raises(PolicyError, match=r"has no 'Nope'; candidates .*\['NoKeywords', "
-                                          r"'PRipple'\]"):
-        S.import_object("ctrl.py:Nope")
-    with pytest.raises(PolicyError, match="name the object, ctrl.py:OBJECT"):
-        S.import_object("ctrl.py")
-    pol = S.instantiate(S.import_object("ctrl.py:NoKeywords")[0], "nk")
+                                          r"'TenVolts'\]"):
+        S.import_object("extra.py:Nope")
+    with pytest.raises(PolicyError, match="name the object, extra.py:OBJECT"):
+        S.import_object("extra.py")
+    pol = S.instantiate(S.import_object("extra.py:NoKeywords")[0], "nk")
     with pytest.raises(PolicyError, match=r"NoKeywords.predict\(obs\) cannot take .*expected "
                                           r"predict\(self, observation, state=None"):
         S.check_predict(pol, "nk")
-    S.check_predict(S.instantiate(S.import_object("ctrl.py:PRipple")[0], "p"), "p")
+
+
+def test_registry_spec_records_name_spec_hash_kind(user_dir):
+    from ieds_gym.evaluation import registry
+
+    spec = registry.user_policy("mine=mypkg/pctrl.py:PRipple")
+    assert (spec.name, spec.spec, spec.kind) == ("mine", "mypkg/pctrl.py:PRipple", "user")
+    assert spec.hash == hashlib.sha256(readme_module().encode()).hexdigest()
+    assert registry.user_policy("mypkg.pctrl:PRipple").name == "PRipple"
+    shipped = {s.name: s for s in registry.policies()}
+    assert all(len(s.hash) == 64 for n, s in shipped.items() if n != "none")
+    assert "ieds_gym/TorqueRipple-v0" in shipped["ppo_torque_ripple"].trained_on
+
+
+# ------------------------------------------------------- evaluate, as the README types it --
+def test_evaluate_a_user_module_beside_the_references(user_folder):
+    r = sh(EVALUATE_MINE, user_folder)
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "mine on condition1, seeds [20000, 20001, 20002, 20003, 20004]" in out
+    table = out[out.index("beside the references"):]
+    for name in ("mine ", "none ", "qpmr_ffhc ", "(best classical)"):
+        assert name in table, name
+    assert "warning" not in out  # 5 seeds
+    js = json.loads((user_folder / "out/evaluate/evaluate_mine_condition1.json").read_text())
+    assert js["spec"] == "mypkg.pctrl:PRipple" and js["kind"] == "user"
+    assert js["hash"] == hashlib.sha256(readme_module().encode()).hexdigest()
+    assert {"none", "qpmr_ffhc"} <= set(js["references"]) and len(js["references"]) == 3
+    # the reduction is paired against the no-compensation run of the same seeds
+    none_pp = js["references"]["none"]["Te_pp"]["mean"]
+    mine_pp = js["summary"]["Te_pp"]["mean"]
+    red = js["summary"]["Te_pp_reduction_pct"]["mean"]
+    assert red == pytest.approx(100 * (1 - mine_pp / none_pp), abs=0.5)
+    assert 20 < red < 80  # a proportional loop on the current error helps, within reason
+
+    r = sh("ieds-gym evaluate --policy mine=mypkg.pctrl:PRipple --seeds 20000 --no-references",
+           user_folder)
+    assert r.returncode == 0, r.stderr
+    assert ("warning: 1 seed(s) give wide intervals" in r.stdout
+            and "ieds-gym leaderboard --user-policy mine=mypkg.pctrl:PRipple "
+                "--against-published" in r.stdout)
+
+
+def test_errors_name_what_is_allowed(user_folder):
+    cases = {
+        "ieds-gym evaluate --policy bogus": r"unknown policy 'bogus': not a registered policy "
+                                            r"\(\['none', 'qpmr'",
+        "ieds-gym evaluate --policy extra.py:NoKeywords --seeds 20000":
+            r"NoKeywords.predict\(obs\) cannot take the evaluator's call .*expected "
+            r"predict\(self, observation, state=None, episode_start=None",
+        "ieds-gym evaluate --policy extra.py:TenVolts --seeds 20000":
+            r"policy 'TenVolts' refuses this env configuration \(max_voltage = 2.0 V.*tuned for "
+            r"max_voltage 10 V",
+        "ieds-gym evaluate --policy nopkg.ctrl:X": r"no module named 'nopkg' in the current "
+                                                   r"directory",
+        "ieds-gym evaluate --policy condition1 --scenario nope":
+            r"argument --scenario: invalid choice: 'nope' \(choose from condition1, condition2",
+        "ieds-gym leaderboard --policies bogus --quick": r"unknown policies \['bogus'\]; "
+                                                        r"registered: \[",
+    }
+    for cmd, pattern in cases.items():
+        r = sh(cmd, user_folder)
+        assert r.returncode == 2, (cmd, r.stdout, r.stderr)
+        assert re.search(pattern, r.stderr), (cmd, r.stderr)
+        assert "Traceback" not in r.stderr, cmd
+
+
+def test_help_is_for_users_with_choices_and_defaults(tmp_path):
+    top = sh("ieds-gym --help", tmp_path)
+    assert top.returncode == 0
+    assert "Thin" not in top.stdout and "delegates" not in top.stdout
+    assert "torque ripple" in top.stdout and "typical use:" in top.stdout
+    for cmd in ("simulate", "leaderboard", "evaluate", "train", "list"):
+        assert re.search(rf"^\s+{cmd}\s", top.stdout, flags=re.M), cmd
+    ev = sh("ieds-gym evaluate --help", tmp_path).stdout
+    assert "(default: condition1)" in ev and "(default: out/evaluate)" in ev
+    assert "perturbed" in ev and "qpmr_ffhc_tuned" in ev and "NAME=" in ev
+    lb = sh("ieds-gym leaderboard --help", tmp_path).stdout
+    assert "(default: out/leaderboard)" in lb and "20000-20009" in lb
+    assert "ppo_torque_ripple_residual" in lb and "--against-published" in lb
+
+
+# ------------------------------------------------------------ the published table -------
+def test_published_table_is_the_current_suite_and_physics():
+    from ieds_gym.evaluation import published as P
+    from ieds_gym.evaluation import registry
+    from ieds_gym.evaluation.report import ENV_ID
+    from ieds_gym.evaluation.suite import EVAL_SEEDS, SUITE_VERSION, default_suite, get_entries
+
+    pub = P.load_published()
+    meta = pub["meta"]
+    assert meta["env_id"] == ENV_ID and meta["suite_version"] == SUITE_VERSION
+    assert meta["package_version"] == ieds_gym.__version__
+    assert meta["seeds"] == list(EVAL_SEEDS)
+    assert meta["entries"] == [e.name for e in default_suite()]
+    assert [o["policy"] for o in pub["overall"]] == registry.names()
+    for e in meta["entries"]:
+        assert set(pub["per_seed"][e]) == set(registry.names())
+    kinds = {o["kind"] for o in pub["overall"]}
+    assert {"reference", "classical", "agent"} <= kinds and "user" not in kinds
+    for r in pub["records"][:50]:
+        assert {"spec", "hash", "kind", "seeds", "env_id", "package_version"} <= set(r)
+    assert P.check_meta(pub, ENV_ID) == []
+    # the physics that made it are today's (else: regenerate, P.REGENERATE says how)
+    P.check_physics(pub, get_entries(["condition1"]), ENV_ID)
+
+
+def _small_published(folder: Path) -> Path:
+    """A published table of none and QPMR+FFHC on Condition 1, two seeds (a stand-in for the
+    package's, which takes minutes to rank against)."""
+    from ieds_gym.evaluation import published as P
+    from ieds_gym.evaluation import registry
+    from ieds_gym.evaluation.report import run_leaderboard
+    from ieds_gym.evaluation.suite import get_entries
+
+    specs = registry.select(["qpmr_ffhc"])
+    run_leaderboard(specs, get_entries(["condition1"]), [20000, 20001], folder / "small",
+                    progress=False)
+    return P.publish(folder / "small", folder / "small.json", require_full=False)
+
+
+def test_against_published_runs_only_the_new_policy_and_ranks_it(user_folder):
+    small = _small_published(user_folder)
+    pub = json.loads(small.read_text())
+    cmd = ("ieds-gym leaderboard --user-policy mine=mypkg.pctrl:PRipple --against-published "
+           f"--published {small} --out lb --quiet")
+    r = sh(cmd, user_folder)
+    assert r.returncode == 0, r.stderr
+    assert "1 policies run x 1 entries x 2 seeds" in r.stdout
+    assert re.search(r"^\| \d \| mine \(new\) \| user \|", r.stdout, flags=re.M)
+    res = json.loads((user_folder / "lb" / "leaderboard.json").read_text())
+    rows = {o["policy"]: o for o in res["overall"]}
+    assert set(rows) == {"none", "qpmr_ffhc", "mine"}
+    assert rows["mine"]["added"] is True and not rows["qpmr_ffhc"]["added"]
+    for o in pub["overall"]:  # the published rows, as published
+        assert {k: v for k, v in rows[o["policy"]].items() if k != "added"} == o
+    mine = [x for x in res["records"] if x["policy"] == "mine"]
+    assert mine and all(x["spec"] == "mypkg.pctrl:PRipple" and x["kind"] == "user"
+                        and len(x["hash"]) == 64 for x in mine)
+    page = (user_folder / "lb" / "index.html").read_text()
+    assert 'class="card added" id="card-mine"' in page
+
+    # a table of another env, or of other physics, is refused
+    for what, edit, pattern in (
+            ("env", lambda d: d["meta"].update(env_id="ieds_gym/TorqueRipple-v9"),
+             r"the published table is for env_id 'ieds_gym/TorqueRipple-v9'"),
+            ("physics", lambda d: d["per_seed"]["condition1"]["none"][0].update(Te_pp=2.0),
+             r"physics differ from the published table's: no compensation on condition1, "
+             r"seed 20000, gives Te p-p = 2\.3\d+ N·m, the table 2 N·m")):
+        bad = json.loads(small.read_text())
+        edit(bad)
+        (user_folder / f"bad_{what}.json").write_text(json.dumps(bad))
+        r = sh(cmd.replace(str(small), f"bad_{what}.json"), user_folder)
+        assert r.returncode == 2 and re.search(pattern, r.stderr), r.stderr
+
+
+@pytest.mark.slow
+def test_readme_against_published_with_the_package_table(user_folder):
+    r = sh(AGAINST_PUBLISHED, user_folder, timeout=1800)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((user_folder / "out/mine/leaderboard.json").read_text())
+    from ieds_gym.evaluation import published as P
+
+    assert len(res["overall"]) == len(P.load_published()["overall"]) + 1
+    assert [o["policy"] for o in res["overall"] if o["added"]] == ["mine"]

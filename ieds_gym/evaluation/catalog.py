@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from typing import Any
 
 #: The sections of ``ieds-gym list``, in the order printed without an argument.
@@ -59,18 +59,6 @@ HEADERS: dict[str, tuple[str, ...]] = {
     "entries": ("name", "group", "quick", "scenario"),
     "scenarios": ("name", "accepted by", "description"),
 }
-
-
-def format_rows(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A plain aligned text table (the last column is not padded)."""
-    cols = list(zip(header, *rows, strict=False)) if rows else [(h,) for h in header]
-    width = [max(len(str(c)) for c in col) for col in cols]
-    lines = []
-    for r in [tuple(header), *rows]:
-        cells = [str(c).ljust(w) for c, w in zip(r[:-1], width[:-1], strict=True)]
-        lines.append("  ".join([*cells, str(r[-1])]).rstrip())
-    lines.insert(1, "  ".join("-" * w for w in width))
-    return "\n".join(lines)
 
 
 def _g(x: float) -> str:

@@ -95,6 +95,7 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     """
     from .. import ENV_IDS
     from ..envs.vector import IEDSVectorEnv  # the env layer sits below the benchmark
+    from .specs import bind_env  # specs imports PolicyError from here
 
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id = {env_id!r} is unknown; allowed: {sorted(ENV_IDS)}")
@@ -107,9 +108,7 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     n = len(seeds)
     venv = IEDSVectorEnv(num_envs=n, autoreset_mode="Disabled", **kwargs)
     policy = spec.make()
-    if not callable(getattr(policy, "predict", None)):
-        raise PolicyError(f"policy {spec.name!r} ({type(policy).__name__}) has no predict("
-                          "observation, state, episode_start, deterministic) method")
+    bind_env(policy, spec.name, venv.config)  # predict's signature; set_env_config(config)
     dim = int(venv.single_action_space.shape[0])
     obs, _ = venv.reset(seed=[int(s) for s in seeds])
     state = None

@@ -213,7 +213,8 @@ def reproduce_command(row: dict[str, Any], meta: dict[str, Any]) -> str:
         seed_arg = " --seeds " + " ".join(str(s) for s in seeds)
     if row.get("kind") == "user":
         spec = row.get("spec") or row.get("source") or name
-        return f"ieds-gym leaderboard --user-policy {name}={spec}{seed_arg}"
+        how = " --against-published" if row.get("added") and not seed_arg else seed_arg
+        return f"ieds-gym leaderboard --user-policy {name}={spec}{how}"
     return f"ieds-gym leaderboard --policies {name}{seed_arg}"
 
 

@@ -43,12 +43,14 @@ def published_path(suite_version: str = SUITE_VERSION) -> Path:
     return PUBLISHED_DIR / f"leaderboard_{suite_version}.json"
 
 
-def publish(out_dir: str | Path, path: str | Path | None = None) -> Path:
-    """Combine ``out_dir/leaderboard.json`` and ``per_seed.json`` into the published file.
+def publish(out_dir: str | Path, path: str | Path | None = None,
+            require_full: bool = True) -> Path:
+    """Combine ``out_dir/leaderboard.json`` and ``per_seed.json`` into a published table
+    (default: the package's, :func:`published_path`).
 
     Raises:
-        PublishedMismatch: the run is not the full suite on the published seeds, or lacks
-            a policy the published table needs (none, qpmr_ffhc).
+        PublishedMismatch: with ``require_full``, the run is not the full suite on the
+            published seeds; always, it holds a user policy or lacks none or qpmr_ffhc.
     """
     from .suite import EVAL_SEEDS, default_suite
 
@@ -57,7 +59,7 @@ def publish(out_dir: str | Path, path: str | Path | None = None) -> Path:
     per_seed = json.loads((out / "per_seed.json").read_text())
     meta = result["meta"]
     full = [e.name for e in default_suite()]
-    if meta["entries"] != full or meta["seeds"] != list(EVAL_SEEDS):
+    if require_full and (meta["entries"] != full or meta["seeds"] != list(EVAL_SEEDS)):
         raise PublishedMismatch(f"--publish needs the full suite {SUITE_VERSION} ({len(full)} "
                                 f"entries) on the published seeds {EVAL_SEEDS[0]}-"
                                 f"{EVAL_SEEDS[-1]}; this run has {len(meta['entries'])} "

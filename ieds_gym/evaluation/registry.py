@@ -27,7 +27,6 @@ package (``pip install -e .``).
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Sequence
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
@@ -44,7 +43,7 @@ REQUIRED: tuple[str, ...] = ("none", "qpmr_ffhc")
 #: Table order of the kinds; within a kind, the providers' own order.
 KIND_ORDER: tuple[str, ...] = ("reference", "classical", "agent", "user")
 
-NONE = PolicySpec("none", ZeroPolicy, kind="reference", source="no compensation")
+NONE = PolicySpec("none", ZeroPolicy, kind="reference", source="no compensation", spec="none")
 
 
 def _entry_points(group: str) -> list[EntryPoint]:
@@ -119,46 +118,52 @@ def select(names: Sequence[str] | None = None, users: Sequence[str] = ()) -> lis
                               "--user-policy module:object or a model path for others)")
         keep = set(names) | set(REQUIRED)
         specs = [s for s in specs if s.name in keep]
-    return specs + [user_policy(u) for u in users]
+    out = specs + [user_policy(u) for u in users]
+    taken = [s.name for s in out]
+    dup = sorted({n for n in taken if taken.count(n) > 1})
+    if dup:
+        raise PolicyError(f"more than one policy is named {dup}: name each --user-policy with "
+                          "NAME=SPEC, e.g. --user-policy mine_v2=mypkg.ctrl:MyController")
+    return out
 
 
 def user_policy(ref: str) -> PolicySpec:
-    """A PolicySpec from ``module:object`` or a saved model path.
+    """A PolicySpec from a spec as a user types it (:mod:`ieds_gym.evaluation.specs`):
+    ``[NAME=]module:object``, ``[NAME=]path/to/file.py:Object`` or ``[NAME=]MODEL_PATH``.
 
     ``module:object`` is an object with ``predict``, or a zero-argument factory/class returning
     one, with an optional ``env_kwargs`` attribute; a path is handed to the registered loaders
-    (group :data:`LOADERS`).
+    (group :data:`LOADERS`). The spec records ``spec`` (as typed, without the name), ``hash``
+    (SHA-256 of the defining file or of the model's files) and kind ``"user"``.
 
     Raises:
         PolicyError: nothing importable or loadable under ``ref``.
     """
+    import dataclasses
+
+    from . import specs as S
+
+    name, ref = S.split_name(ref)
     path = Path(ref)
-    if path.exists():
+    if path.exists() and not S.is_code_spec(ref):
         for ep in _entry_points(LOADERS):
             spec = _load(ep)(path)
             if spec is not None:
-                return spec
+                return dataclasses.replace(spec, name=name or spec.name, spec=ref,
+                                           hash=S.sha256_path(path))
         raise PolicyError(f"--policy {ref!r}: no registered loader (entry-point group "
                           f"{LOADERS!r}) reads this model")
-    if ":" not in ref:
-        raise PolicyError(f"--policy {ref!r}: neither an existing model path nor "
-                          "'module:object'")
-    mod_name, _, attr = ref.partition(":")
-    try:
-        obj = getattr(importlib.import_module(mod_name), attr)
-    except (ImportError, AttributeError) as e:
-        raise PolicyError(f"--policy {ref!r}: cannot import {attr!r} from {mod_name!r}: {e}") \
-            from None
+    if not S.is_code_spec(ref):
+        raise PolicyError(f"unknown policy {ref!r}: not a registered policy ({names()}), nor "
+                          "an existing model path, module:object or path/to/file.py:Object")
+    obj, origin = S.import_object(ref)
+    row = name or ref.rpartition(":")[2].split(".")[-1]
 
     def make() -> Any:
-        is_instance = not isinstance(obj, type) and callable(getattr(obj, "predict", None))
-        pol = obj if is_instance else obj()
-        if not callable(getattr(pol, "predict", None)):
-            raise PolicyError(f"--policy {ref!r}: {type(pol).__name__} has no predict method")
-        return pol
+        return S.instantiate(obj, row)
 
-    return PolicySpec(attr, make, dict(getattr(obj, "env_kwargs", {}) or {}), kind="user",
-                      source=ref)
+    return PolicySpec(row, make, dict(getattr(obj, "env_kwargs", {}) or {}), kind="user",
+                      source=ref, spec=ref, hash=S.sha256_path(origin) if origin else "")
 
 
 def _one(group: str, name: str | None, what: str) -> Callable[..., Any]:

@@ -154,7 +154,8 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
               if "score_iqm" in o else "-")
         rd = (f"{o['reduction_iqm']:.1f} [{o['reduction_ci95_low']:.1f}, "
               f"{o['reduction_ci95_high']:.1f}]" if "reduction_iqm" in o else "-")
-        lines.append(f"| {i} | {o['policy']} | {o['kind']} | {sc} | {rd} | {o['n_diverged']} |")
+        name = o["policy"] + (" (new)" if o.get("added") else "")
+        lines.append(f"| {i} | {name} | {o['kind']} | {sc} | {rd} | {o['n_diverged']} |")
     lines += ["", "## Te peak-to-peak reduction vs no compensation [%], per entry", ""]
     lines.append("| policy | " + " | ".join(e.name for e in entries) + " |")
     lines.append("|---" * (len(entries) + 1) + "|")

@@ -203,3 +203,27 @@ def check_predict(policy: Any, name: str) -> None:
         raise PolicyError(f"policy {name!r}: {type(policy).__name__}.predict{sig} cannot take "
                           f"the evaluator's call ({e}); expected {PREDICT_SIGNATURE}, as in "
                           "stable-baselines3") from None
+
+
+def bind_env(policy: Any, name: str, config: Any) -> None:
+    """Check ``predict`` (:func:`check_predict`) and hand the policy the env configuration.
+
+    A policy that defines ``set_env_config(config)`` receives the env's
+    :class:`~ieds_gym.envs.drive_env.EnvConfig` (``max_voltage``, ``action_mode``,
+    ``action_period``, ``control_period``, ``scenario``, ``params``, ...) once, before its
+    first ``predict``; it may raise ``ValueError`` to refuse a configuration it was not written
+    for (a controller tuned for 10 V under a 2 V env), rather than run wrong quietly.
+
+    Raises:
+        PolicyError: a bad ``predict``, or ``set_env_config`` refused the configuration.
+    """
+    check_predict(policy, name)
+    hook = getattr(policy, "set_env_config", None)
+    if callable(hook):
+        try:
+            hook(config)
+        except (ValueError, TypeError, KeyError) as e:
+            raise PolicyError(f"policy {name!r} refuses this env configuration "
+                              f"(max_voltage = {config.max_voltage} V, action_mode = "
+                              f"{config.action_mode!r}, action_period = "
+                              f"{config.action_period}): {e}") from e
