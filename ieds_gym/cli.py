@@ -45,7 +45,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                            progress=not args.quiet)
     else:
         result, before = run_scenario(sc, dt=args.dt, progress=not args.quiet), None
-    out = save_run(result, args.out, figures=not args.no_figures)
+    out = save_run(result, args.out, figures=not args.no_figures, before=before)
     if before is not None and not args.no_figures:
         from .analysis.plots import plot_run
 
@@ -150,12 +150,6 @@ def _summary(rows: list[dict]) -> dict[str, dict[str, float]]:
     return out
 
 
-def _interval(v: dict[str, float] | None, digits: int) -> str:
-    if not v:
-        return "-"
-    return f"{v['mean']:.{digits}f} [{v['ci95_low']:.{digits}f}, {v['ci95_high']:.{digits}f}]"
-
-
 #: Seeds below which ``evaluate`` warns that the intervals are wide.
 MIN_SEEDS = 5
 
@@ -194,11 +188,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if n_div:
         print(f"  diverged on {n_div} seed(s): {[r['reason'] for r in rows[spec.name]]}")
     print("\nbeside the references on the same seeds (mean [95 % CI]):")
-    table = [(n + (" (best classical)" if n == best else ""),
-              _interval(summaries[n].get("Te_pp"), 3),
-              _interval(summaries[n].get("Te_pp_reduction_pct"), 1),
-              _interval(summaries[n].get("score"), 2)) for n in rows]
     from .analysis.simulate import format_table
+    from .evaluation.report import _fmt
+
+    table = [(n + (" (best classical)" if n == best else ""), _fmt(summaries[n].get("Te_pp"), 3),
+              _fmt(summaries[n].get("Te_pp_reduction_pct"), 1),
+              _fmt(summaries[n].get("score"), 2)) for n in rows]
 
     print(format_table(table, ("policy", "Te p-p [N·m]", "reduction vs none [%]",
                                "score (1 = QPMR+FFHC)")))

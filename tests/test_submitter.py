@@ -416,3 +416,50 @@ def test_readme_against_published_with_the_package_table(user_folder):
 
     assert len(res["overall"]) == len(P.load_published()["overall"]) + 1
     assert [o["policy"] for o in res["overall"] if o["added"]] == ["mine"]
+
+
+# --------------------------------------------------------- figures and summary.json -----
+def test_figures_have_legends_and_the_overview_zooms_on_periods(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ieds_gym.analysis import plots
+    from ieds_gym.analysis.simulate import run_scenario
+    from ieds_gym.tasks.scenarios import condition1
+
+    res = run_scenario(condition1(duration=0.5), progress=False)
+    figs = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: figs.append(fig))
+    plots.plot_run(res, tmp_path, before=res)
+    assert len(figs) == 6 and (tmp_path / "overview.png").stat().st_size > 20_000
+    f_e = 4 * 1000 / 60
+    for fig in figs:
+        for ax in fig.axes:
+            if not ax.lines:
+                continue
+            leg = ax.get_legend()
+            assert leg is not None, ax.get_title()
+            labels = [t.get_text() for t in leg.get_texts()]
+            assert {"without HCC", "with HCC"} <= set(labels), (ax.get_title(), labels)
+            styles = {ln.get_label(): (ln.get_color(), ln.get_linewidth()) for ln in ax.lines}
+            assert styles["without HCC"] != styles["with HCC"]  # distinguishable
+    overview = figs[-1]
+    zoom = overview.axes[1]
+    x = zoom.lines[0].get_xdata()
+    assert x[-1] - x[0] == pytest.approx(plots.OVERVIEW_PERIODS / f_e, abs=2e-4)
+    assert overview.axes[0].lines[0].get_xdata()[-1] > 0.45  # the whole run above
+
+
+def test_simulate_with_a_controller_keeps_both_runs_in_summary(tmp_path):
+    r = sh("ieds-gym simulate --controller qpmr_ffhc --duration 0.6 --quiet --out sim",
+           tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    before = s["uncompensated"]
+    assert before["Te_pp"] > s["Te_pp"] > 0
+    assert s["Te_pp_reduction_pct"] == pytest.approx(100 * (1 - s["Te_pp"] / before["Te_pp"]))
+    assert before["window_s"] == s["window_s"]  # measured over the same window
+    assert f"{before['Te_pp']:.3f} -> {s['Te_pp']:.3f}" in r.stdout
+    assert (tmp_path / "sim" / "before_after" / "overview.png").is_file()

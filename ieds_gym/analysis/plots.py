@@ -5,8 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from . import metrics
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -34,10 +32,11 @@ def _time_and_spectrum(ax_t, ax_f, t, ys, labels, unit, fmax=1000.0, t_span=0.1,
                        markers: dict[str, float] | None = None) -> None:
     m = t <= t[0] + t_span
     for y, lab in zip(ys, labels, strict=True):
-        ax_t.plot(t[m], y[m], lw=0.8, label=lab)
+        style = STYLES.get(lab, {"lw": 0.8})
+        ax_t.plot(t[m], y[m], label=lab, **style)
         f, a = metrics.spectrum(t, y)
         k = (f > 1.0) & (f <= fmax)
-        ax_f.plot(f[k], a[k], lw=0.8, label=lab)
+        ax_f.plot(f[k], a[k], label=lab, **style)
     ax_t.set_xlabel("t [s]")
     ax_t.set_ylabel(unit)
     ax_f.set_xlabel("f [Hz]")
@@ -50,8 +49,8 @@ def _time_and_spectrum(ax_t, ax_f, t, ys, labels, unit, fmax=1000.0, t_span=0.1,
             if fr <= fmax:
                 ax_f.axvline(fr, color="0.7", lw=0.5, ls="--")
                 ax_f.text(fr, ax_f.get_ylim()[1] * 0.9, name, fontsize=6, rotation=90)
-    if len(ys) > 1:
-        ax_t.legend(fontsize=7)
+    ax_t.legend(fontsize=7, loc="upper right")
+    ax_f.legend(fontsize=7, loc="upper right")
 
 
 def plot_run(result: SimulationResult, out: Path, before: SimulationResult | None = None) -> None:
@@ -100,20 +99,48 @@ def plot_run(result: SimulationResult, out: Path, before: SimulationResult | Non
     panel("mesh_forces.png", ["F_mesh1", "F_mesh2"], "N", "Dynamic mesh forces (cf. Fig. 12)")
     panel("bearing_forces.png", [("F_bearing", s, 2) for s in range(3)], "N",
           "z-direction bearing forces (cf. Fig. 15 / 25)")
-    # whole-run overview (shows transients such as Condition 2's shock)
-    full = result.signals
-    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
-    if before is not None:
-        axes[0].plot(before.signals["t"], before.signals["Te"], lw=0.5, label="without HCC")
-    axes[0].plot(full["t"], full["Te"], lw=0.5, label="with HCC" if before else "Te")
-    axes[0].set_ylabel("Te [N·m]")
-    axes[0].legend(fontsize=7)
-    axes[1].plot(full["t"], full["acc_1"], lw=0.5)
-    axes[1].set_ylabel("acc_1 [rad/s²]")
-    axes[2].plot(full["t"], full["speed_rpm"], lw=0.5)
-    axes[2].set_ylabel("speed [rpm]")
-    axes[2].set_xlabel("t [s]")
+    plot_overview(result, out / "overview.png", before=before)
+
+
+#: Electrical periods shown by the overview's zoomed panels.
+OVERVIEW_PERIODS = 4
+#: Line styles: the uncompensated trace grey and wider behind, the compensated one on top.
+STYLES: dict[str, dict[str, Any]] = {"without HCC": {"color": "0.55", "lw": 1.4},
+                                     "with HCC": {"color": "tab:red", "lw": 0.8}}
+
+
+def plot_overview(result: SimulationResult, path: Path,
+                  before: SimulationResult | None = None) -> None:
+    """Te over the whole run (transients such as Condition 2's shock) and, zoomed on
+    :data:`OVERVIEW_PERIODS` electrical periods from the metric window's start, Te and the
+    stage-1 acceleration, where the ripple itself is visible; speed over the whole run. With
+    ``before``, each panel overlays both runs in :data:`STYLES`; every panel has a legend."""
+    plt = _plt()
+    runs = [(before, "without HCC"), (result, "with HCC")] if before is not None else \
+        [(result, "no compensation")]
+    sc = result.scenario
+    f_e = sc.params().motor.pole_pairs * sc.speed_rpm / 60.0
+    t0 = result.summary.get("window_s", [sc.settle])[0]
+    span = (t0, t0 + OVERVIEW_PERIODS / f_e)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9))
+    panels = [("Te", "Te [N·m]", None, "electromagnetic torque, whole run"),
+              ("Te", "Te [N·m]", span, f"electromagnetic torque, {OVERVIEW_PERIODS} electrical "
+               f"periods from {t0:.2f} s"),
+              ("acc_1", "acc_1 [rad/s²]", span, "stage-1 pinion angular acceleration, same "
+               "periods"),
+              ("speed_rpm", "speed [rpm]", None, "motor speed, whole run")]
+    for ax, (key, unit, window, title) in zip(axes, panels, strict=True):
+        for run, label in runs:
+            if run is None:
+                continue
+            t, y = run.signals["t"], run.signals[key]
+            m = slice(None) if window is None else (t >= window[0]) & (t <= window[1])
+            ax.plot(t[m], y[m], label=label, **STYLES.get(label, {"lw": 0.8}))
+        ax.set_ylabel(unit)
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"Overview — {sc.name}", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out / "overview.png", dpi=90)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
-    _ = np  # numpy used by callers through metrics

@@ -214,13 +214,23 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
-def save_run(result: SimulationResult, out_dir: str | Path, figures: bool = True) -> Path:
-    """Write signals.npz, summary.json and (optionally) PNG figures into out_dir."""
+def save_run(result: SimulationResult, out_dir: str | Path, figures: bool = True,
+             before: SimulationResult | None = None) -> Path:
+    """Write signals.npz, summary.json and (optionally) PNG figures into out_dir.
+
+    With ``before`` (the uncompensated run of a controlled ``result``), summary.json holds
+    both runs: the compensated run's metrics at the top level, the uncompensated run's under
+    ``"uncompensated"``, and ``Te_pp_reduction_pct`` between them (same window)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out / "signals.npz", **result.signals)
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2,
-                                                 default=_json_default))
+    summary = dict(result.summary)
+    if before is not None:
+        summary["uncompensated"] = before.summary
+        if "Te_pp" in result.summary and "Te_pp" in before.summary:
+            summary["Te_pp_reduction_pct"] = metrics.reduction_pct(before.summary["Te_pp"],
+                                                                   result.summary["Te_pp"])
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
     if figures and len(result.signals["t"]) > 10:
         from .plots import plot_run
 

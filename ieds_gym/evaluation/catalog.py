@@ -43,7 +43,7 @@ def entry_rows() -> list[tuple[str, ...]]:
 
 def scenario_rows() -> list[tuple[str, ...]]:
     """(name, where it is accepted, description) of the named scenarios."""
-    from ..envs.drive_env import RANDOM_TEMPLATE, SCENARIO_NAMES
+    from ..envs.config import RANDOM_TEMPLATE, SCENARIO_NAMES
     from ..tasks.scenarios import SCENARIOS
 
     rows = [(n, "env, simulate", SCENARIOS[n]().description) for n in SCENARIO_NAMES

@@ -209,7 +209,7 @@ def bind_env(policy: Any, name: str, config: Any) -> None:
     """Check ``predict`` (:func:`check_predict`) and hand the policy the env configuration.
 
     A policy that defines ``set_env_config(config)`` receives the env's
-    :class:`~ieds_gym.envs.drive_env.EnvConfig` (``max_voltage``, ``action_mode``,
+    :class:`~ieds_gym.envs.config.EnvConfig` (``max_voltage``, ``action_mode``,
     ``action_period``, ``control_period``, ``scenario``, ``params``, ...) once, before its
     first ``predict``; it may raise ``ValueError`` to refuse a configuration it was not written
     for (a controller tuned for 10 V under a 2 V env), rather than run wrong quietly.
