@@ -35,6 +35,7 @@ def _build_scenario(args: argparse.Namespace):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """``ieds-gym simulate``: one scenario, optionally with a registered controller."""
     from .analysis.simulate import format_table, paper_comparison, run_scenario, save_run
     from .evaluation import registry
 
@@ -80,6 +81,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
+    """``ieds-gym leaderboard``: the registered (and user) policies on the frozen suite."""
     from pathlib import Path
 
     from .evaluation import published as P
@@ -155,6 +157,7 @@ MIN_SEEDS = 5
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``ieds-gym evaluate``: one policy's metrics on one suite entry."""
     import json
     from pathlib import Path
 
@@ -218,6 +221,7 @@ def cmd_train(argv: list[str]) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    """``ieds-gym list [envs|policies|entries|scenarios|observation]``."""
     from .analysis.simulate import format_table
     from .evaluation import catalog as C
     from .evaluation import registry
@@ -273,8 +277,10 @@ def _parser(sub: argparse._SubParsersAction, name: str, help: str) -> argparse.A
 
 
 def build_parser(policy_names: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    """The command line. ``policy_names`` (the registry's, asked only for ``--help``, since
-    loading the registry costs seconds) are shown as the choices of ``--policies``."""
+    """The ``ieds-gym`` argument parser (``train`` parses its own options).
+
+    ``policy_names`` (the registry's, asked only for ``--help``, since loading the registry
+    costs seconds) are shown as the choices of ``--policies``."""
     from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, default_suite
 
     entry_names = [e.name for e in default_suite()]
@@ -286,7 +292,8 @@ def build_parser(policy_names: Sequence[str] | None = None) -> argparse.Argument
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sp = _parser(sub, "simulate", "simulate a scenario and write signals, summary and figures")
     sp.add_argument("--scenario", default="condition1",
-                    choices=["condition1", "condition2", "sensor_offset", "op"],
+                    choices=["condition1", "condition2", "condition2_differential",
+                             "sensor_offset", "op"],
                     help="what to simulate (op: an operating point, with --speed-rpm and "
                     "--torque-nm)")
     sp.add_argument("--speed-rpm", type=float, default=None, help="motor speed [rpm]")
@@ -365,6 +372,7 @@ def build_parser(policy_names: Sequence[str] | None = None) -> argparse.Argument
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``ieds-gym ARGS``; returns the exit status (2 on bad input)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     from ._compile_notice import install
 
