@@ -21,8 +21,8 @@ STDLIB_OK = {"__future__", "math", "dataclasses", "typing", "collections", "hash
              "shutil", "pathlib", "functools"}
 #: ieds_gym's layers, lowest first; a module's layer is its first sub-package (or module).
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("", "_numba_cache"), ("physics",), ("tasks",), ("envs",), ("analysis",), ("evaluation",),
-    ("cli",))
+    ("", "_numba_cache", "_compile_notice"), ("physics",), ("tasks",), ("envs",), ("analysis",),
+    ("evaluation",), ("cli",))
 
 
 def module_name(path: Path, root: Path) -> str:

@@ -228,7 +228,7 @@ def test_readme_commands_are_the_tested_ones():
 
 def test_spec_forms_and_their_errors(user_dir):
     from ieds_gym.evaluation import specs as S
-    from ieds_gym.evaluation.evaluator import PolicyError
+    from ieds_gym.evaluation.evaluator import PolicyError, check_predict
 
     assert S.split_name("mine=mypkg.pctrl:PRipple") == ("mine", "mypkg.pctrl:PRipple")
     assert S.split_name("mypkg.pctrl:PRipple") == (None, "mypkg.pctrl:PRipple")
@@ -250,7 +250,7 @@ def test_spec_forms_and_their_errors(user_dir):
     pol = S.instantiate(S.import_object("extra.py:NoKeywords")[0], "nk")
     with pytest.raises(PolicyError, match=r"NoKeywords.predict\(obs\) cannot take .*expected "
                                           r"predict\(self, observation, state=None"):
-        S.check_predict(pol, "nk")
+        check_predict(pol, "nk")
 
 
 def test_registry_spec_records_name_spec_hash_kind(user_dir):

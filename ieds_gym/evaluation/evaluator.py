@@ -9,6 +9,7 @@ metrics from physical signals (true torque, forces, currents), never from the re
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -75,6 +76,58 @@ class PolicyError(ValueError):
     """A policy broke the interface (wrong action shape, non-finite actions, no predict)."""
 
 
+#: The call the evaluator makes (stable-baselines3's ``predict``).
+PREDICT_SIGNATURE = ("predict(self, observation, state=None, episode_start=None, "
+                     "deterministic=True) -> (action, state)")
+
+
+def check_predict(policy: Any, name: str) -> None:
+    """Refuse, with the expected signature, a ``predict`` that cannot take SB3's call.
+
+    Raises:
+        PolicyError: no ``predict``, or one whose parameters do not accept
+            ``predict(observation, state=..., episode_start=..., deterministic=...)``.
+    """
+    predict = getattr(policy, "predict", None)
+    if not callable(predict):
+        raise PolicyError(f"policy {name!r} ({type(policy).__name__}) has no predict method; "
+                          f"expected {PREDICT_SIGNATURE}")
+    try:
+        sig = inspect.signature(predict)
+    except (TypeError, ValueError):  # a builtin without a signature: let the call decide
+        return
+    try:
+        sig.bind(None, state=None, episode_start=None, deterministic=True)
+    except TypeError as e:
+        raise PolicyError(f"policy {name!r}: {type(policy).__name__}.predict{sig} cannot take "
+                          f"the evaluator's call ({e}); expected {PREDICT_SIGNATURE}, as in "
+                          "stable-baselines3") from None
+
+
+def bind_env(policy: Any, name: str, config: Any) -> None:
+    """Check ``predict`` (:func:`check_predict`) and hand the policy the env configuration.
+
+    A policy that defines ``set_env_config(config)`` receives the env's
+    :class:`~ieds_gym.envs.config.EnvConfig` (``max_voltage``, ``action_mode``,
+    ``action_period``, ``control_period``, ``scenario``, ``params``, ...) once, before its
+    first ``predict``; it may raise ``ValueError`` to refuse a configuration it was not written
+    for (a controller tuned for 10 V under a 2 V env), rather than run wrong quietly.
+
+    Raises:
+        PolicyError: a bad ``predict``, or ``set_env_config`` refused the configuration.
+    """
+    check_predict(policy, name)
+    hook = getattr(policy, "set_env_config", None)
+    if callable(hook):
+        try:
+            hook(config)
+        except (ValueError, TypeError, KeyError) as e:
+            raise PolicyError(f"policy {name!r} refuses this env configuration "
+                              f"(max_voltage = {config.max_voltage} V, action_mode = "
+                              f"{config.action_mode!r}, action_period = "
+                              f"{config.action_period}): {e}") from e
+
+
 def _check_action(spec: PolicySpec, act: Any, n: int, dim: int) -> np.ndarray:
     a = np.asarray(act, dtype=np.float32)
     if a.shape != (n, dim):
@@ -95,7 +148,6 @@ def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
     """
     from .. import ENV_IDS
     from ..envs.vector import IEDSVectorEnv  # the env layer sits below the benchmark
-    from .specs import bind_env  # specs imports PolicyError from here
 
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id = {env_id!r} is unknown; allowed: {sorted(ENV_IDS)}")
