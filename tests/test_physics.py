@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ieds_gym.analysis import metrics
+from ieds_gym.analysis.simulate import peak_frequency, run_scenario
 from ieds_gym.physics import layout as L
 from ieds_gym.physics.control import control_update
 from ieds_gym.physics.integrate import WORK_SHAPE, rhs, rk4_period, run_lane
@@ -20,7 +21,6 @@ from ieds_gym.physics.motor import clarke, inv_clarke, inv_park, park, torque
 from ieds_gym.physics.params import IEDSParams, ParameterError, paper_preset
 from ieds_gym.physics.simulator import Simulator
 from ieds_gym.tasks.scenarios import condition1, condition2_differential
-from ieds_gym.analysis.simulate import peak_frequency, run_scenario
 
 FIG = json.loads((Path(__file__).resolve().parents[2] / "shared" / "paper" /
                   "paper_figures.json").read_text()) if (
@@ -266,7 +266,8 @@ def test_bad_parameters_raise_clear_errors(override, pattern):
 @pytest.mark.parametrize("speed, torque, pattern", [
     (4775.0, 60.0, r"needs .* V and .* A \(with field weakening.*beyond the drive's voltage "
                    r"limit 63.1 V .* and current limit 654.8 A together; allowed torque: "
-                   r"\[0, 44.3\] N·m at this speed; allowed speed at this torque: \[50.0, \d+\] rpm"),
+                   r"\[0, 44.3\] N·m at this speed; allowed speed at this torque: "
+                   r"\[50.0, \d+\] rpm"),
     (1000.0, 200.0, r"torque_nm = 200.0 N·m is outside the drive's current capability"),
     (10.0, 10.0, r"speed_rpm = 10.0 rpm is outside the allowed range \[50.0, 4775.0\]"),
     (float("nan"), 10.0, r"speed_rpm = nan"),

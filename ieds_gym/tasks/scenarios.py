@@ -1,5 +1,7 @@
-"""Operating scenarios: the paper's Conditions 1 and 2, the sensor-offset variant, any
-operating point, and randomised drives for training and held-out evaluation.
+"""Operating scenarios of the drive.
+
+The paper's Conditions 1 and 2, the sensor-offset variant, any operating point, and randomised
+drives for training and held-out evaluation.
 
 A :class:`Scenario` is pure data (frozen); ``params()`` builds the drive and
 ``external_torque(t)`` the load profile, so the simulator, the environment and the benchmark
@@ -32,7 +34,8 @@ class LoadStep:
     """A load change: ``delta_torque_nm`` (motor-side equivalent, N·m) from ``t_start`` for
     ``duration`` s at ``node`` (one of LOAD_NODES). With ``feedforward`` the vehicle
     controller answers it: the drive's torque demand (fed forward past the speed PI, layout
-    ``E_TFF``) rises by the same motor-side torque over the same interval."""
+    ``E_TFF``) rises by the same motor-side torque over the same interval.
+    """
 
     t_start: float
     duration: float
@@ -87,14 +90,19 @@ class Scenario:
                                  f"{self.duration}) s")
 
     def params(self) -> IEDSParams:
+        """The scenario's drive: its preset with its overrides."""
         return get_preset(self.preset).with_overrides(dict(self.overrides))
 
     def replace(self, **kw: Any) -> Scenario:
+        """A copy with the given fields replaced."""
         return dataclasses.replace(self, **kw)
 
     def external_torque(self, p: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Load changes (n, layout.N_EXT) in N·m at the period start times ``t`` (the steady body load is
-        added by the simulator). Motor-side torques are scaled to the node by the gear ratio."""
+        """Load changes (n, layout.N_EXT) in N·m at the period start times ``t``.
+
+        The steady body load is added by the simulator. Motor-side torques are scaled to the
+        node by the gear ratio.
+        """
         out = np.zeros((len(t), L.N_EXT))
         r1 = p[L.P_MESH1 + L.M_RBG] / p[L.P_MESH1 + L.M_RBP]
         r2 = p[L.P_MESH2 + L.M_RBG] / p[L.P_MESH2 + L.M_RBP]
@@ -136,7 +144,8 @@ def condition2(**kw: Any) -> Scenario:
 def condition2_differential(**kw: Any) -> Scenario:
     """Condition 1 plus a 10 -> 30 N·m (motor-side) load step at the differential at 0.5 s for
     0.1 s, with no torque demand: the speed PI alone answers it, so the motor torque lags
-    (about 24 N·m peak) while the drivetrain rings and the speed dips about 26 rpm."""
+    (about 24 N·m peak) while the drivetrain rings and the speed dips about 26 rpm.
+    """
     return Scenario("condition2_differential", 1000.0, 10.0, duration=1.0,
                     load_steps=(LoadStep(0.5, 0.1, 20.0, "differential"),),
                     description="Condition 1 with a 10 -> 30 N·m (motor-side) load step at the "
@@ -144,8 +153,10 @@ def condition2_differential(**kw: Any) -> Scenario:
 
 
 def sensor_offset(offset_a: float = 5.0, offset_b: float = 0.0, **kw: Any) -> Scenario:
-    """The paper preset plus a current-sensor offset (docs/MODEL.md §3): ripple that a
-    controller reading only the measured currents cannot remove."""
+    """The paper preset plus a current-sensor offset (docs/MODEL.md §3).
+
+    Its ripple cannot be removed by a controller that reads only the measured currents.
+    """
     return Scenario("sensor_offset", 1000.0, 10.0,
                     overrides=(("sensor.offset_a", offset_a), ("sensor.offset_b", offset_b)),
                     description=f"Condition 1 plus a {offset_a:g} A / {offset_b:g} A current-"
@@ -164,6 +175,7 @@ SCENARIOS = {"condition1": condition1, "condition2": condition2,
 
 
 def get_scenario(name: str, **kw: Any) -> Scenario:
+    """A named scenario of SCENARIOS built with ``kw``; unknown names raise, listing them."""
     try:
         return SCENARIOS[name](**kw)
     except KeyError:
@@ -195,6 +207,7 @@ class Randomization:
     })
 
     def sample(self, rng: np.random.Generator) -> dict[str, float]:
+        """One draw of every override, uniform over its range, from ``rng``."""
         return {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in self.ranges.items()}
 
 
