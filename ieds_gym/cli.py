@@ -263,7 +263,8 @@ SPEC_HELP = ("[NAME=]module:object, [NAME=]path/to/file.py:Object or [NAME=]MODE
 
 class _Defaults(argparse.ArgumentDefaultsHelpFormatter):
     """Shows ``(default: X)`` where there is one (not for flags or unset options, whose help
-    says what happens without them)."""
+    says what happens without them).
+    """
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         if action.default in (None, False) or action.required:
@@ -280,7 +281,8 @@ def build_parser(policy_names: Sequence[str] | None = None) -> argparse.Argument
     """The ``ieds-gym`` argument parser (``train`` parses its own options).
 
     ``policy_names`` (the registry's, asked only for ``--help``, since loading the registry
-    costs seconds) are shown as the choices of ``--policies``."""
+    costs seconds) are shown as the choices of ``--policies``.
+    """
     from .evaluation.suite import EVAL_SEEDS, QUICK_SEEDS, default_suite
 
     entry_names = [e.name for e in default_suite()]

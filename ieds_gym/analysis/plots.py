@@ -114,7 +114,8 @@ def plot_overview(result: SimulationResult, path: Path,
     """Te over the whole run (transients such as Condition 2's shock) and, zoomed on
     :data:`OVERVIEW_PERIODS` electrical periods from the metric window's start, Te and the
     stage-1 acceleration, where the ripple itself is visible; speed over the whole run. With
-    ``before``, each panel overlays both runs in :data:`STYLES`; every panel has a legend."""
+    ``before``, each panel overlays both runs in :data:`STYLES`; every panel has a legend.
+    """
     plt = _plt()
     runs = [(before, "without HCC"), (result, "with HCC")] if before is not None else \
         [(result, "no compensation")]

@@ -235,7 +235,8 @@ def save_run(result: SimulationResult, out_dir: str | Path, figures: bool = True
 
     With ``before`` (the uncompensated run of a controlled ``result``), summary.json holds
     both runs: the compensated run's metrics at the top level, the uncompensated run's under
-    ``"uncompensated"``, and ``Te_pp_reduction_pct`` between them (same window)."""
+    ``"uncompensated"``, and ``Te_pp_reduction_pct`` between them (same window).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out / "signals.npz", **result.signals)  # pyright: ignore[reportArgumentType]

@@ -69,7 +69,8 @@ def observation_table() -> str:
     """The observation layout as a markdown table: index, name, unit and scale from
     :mod:`ieds_gym.tasks` (``OBS_NAMES``, ``OBS_UNITS``, ``OBS_SCALES``, ``OBS_LOW/HIGH``),
     the meaning from the env's specification (the ``IEDSEnv`` docstring table, which a test
-    keeps equal to the same constants). The README's table is this output."""
+    keeps equal to the same constants). The README's table is this output.
+    """
     from .. import tasks as T
     from ..envs.drive_env import IEDSEnv
 

@@ -137,6 +137,7 @@ def ranked(result: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def ranking_table(result: dict[str, Any]) -> str:
+    """The ranking table (score and Te p-p reduction IQM with their intervals)."""
     rows = []
     for i, o in enumerate(ranked(result), 1):
         sm, st = _interval(o.get("score_iqm"), o.get("score_ci95_low"),
@@ -173,6 +174,7 @@ def _rec_cell(rec: dict[str, Any] | None, digits: int) -> str:
 
 
 def reduction_table(result: dict[str, Any]) -> str:
+    """Te p-p reduction against no compensation, one column per entry."""
     recs = _records(result)
     entries = result["meta"]["entries"]
     rows = []
@@ -184,6 +186,7 @@ def reduction_table(result: dict[str, Any]) -> str:
 
 
 def entry_tables(result: dict[str, Any]) -> str:
+    """One table per entry with every metric (mean [95 % CI])."""
     recs = _records(result)
     units = {r["metric"]: r.get("unit", "") for r in result["records"]}
     parts = []
@@ -219,6 +222,7 @@ def reproduce_command(row: dict[str, Any], meta: dict[str, Any]) -> str:
 
 
 def policy_cards(result: dict[str, Any]) -> str:
+    """A card per policy: kind, trained on, spec, source, hash, reproducing command."""
     meta = result["meta"]
     parts = []
     for o in ranked(result):
@@ -241,6 +245,7 @@ def policy_cards(result: dict[str, Any]) -> str:
 
 
 def figures_html(out_dir: Path) -> str:
+    """The PNG figures of ``out_dir`` inline (base64), :data:`FIGURES` first."""
     names = [n for n in FIGURES if (out_dir / n).is_file()]
     names += sorted(p.name for p in out_dir.glob("*.png")
                     if p.name not in names and p.name != "index.png")

@@ -40,6 +40,7 @@ class PublishedMismatch(ValueError):
 
 
 def published_path(suite_version: str = SUITE_VERSION) -> Path:
+    """The package's published table of ``suite_version``."""
     return PUBLISHED_DIR / f"leaderboard_{suite_version}.json"
 
 
@@ -80,6 +81,11 @@ def publish(out_dir: str | Path, path: str | Path | None = None,
 
 
 def load_published(path: str | Path | None = None) -> dict[str, Any]:
+    """The published table (default: the package's).
+
+    Raises:
+        PublishedMismatch: no such file (the message gives :data:`REGENERATE`).
+    """
     p = Path(path) if path is not None else published_path()
     if not p.is_file():
         raise PublishedMismatch(f"no published table at {p}; generate it with: {REGENERATE}")
@@ -137,10 +143,6 @@ def published_specs(pub: dict[str, Any]) -> list[PolicySpec]:
                        spec=o.get("spec", ""), hash=o.get("hash", ""),
                        trained_on=o.get("trained_on", ""))
             for o in pub["overall"]]
-
-
-def fixed_rows(pub: dict[str, Any]) -> dict[str, dict[str, list[dict[str, Any]]]]:
-    return pub["per_seed"]
 
 
 def best_classical(pub: dict[str, Any]) -> str | None:

@@ -55,7 +55,8 @@ def split_name(text: str) -> tuple[str | None, str]:
 
 def sha256_path(path: str | Path) -> str:
     """SHA-256 of a file's bytes (``sha256sum FILE``), or of a folder: of its files' relative
-    paths and SHA-256s, in sorted order."""
+    paths and SHA-256s, in sorted order.
+    """
     p = Path(path)
     if p.is_file():
         return hashlib.sha256(p.read_bytes()).hexdigest()
@@ -142,7 +143,7 @@ def import_object(ref: str) -> tuple[Any, Path | None]:
         left, attr = ref, ""
     by_file = left.endswith(".py") or "/" in left or os.sep in left
     mod = _load_file(Path(left), ref) if by_file else _import_module(left, ref)
-    origin = Path(mod.__file__).resolve() if getattr(mod, "__file__", None) else None
+    origin = Path(mod.__file__).resolve() if mod.__file__ else None
     if not attr:
         raise PolicyError(f"policy spec {ref!r}: name the object, {left}:OBJECT; candidates "
                           f"with a predict method: {_candidates(mod) or 'none'}")
