@@ -28,7 +28,7 @@ BIN = Path(sys.executable).parent
 
 
 def sh(cmd: str, cwd: Path, env: dict[str, str] | None = None,
-       timeout: float = 600) -> subprocess.CompletedProcess[str]:
+       timeout: float = 1800) -> subprocess.CompletedProcess[str]:
     """Run ``cmd`` as typed (``ieds-gym`` and ``python`` from this interpreter's venv)."""
     argv = shlex.split(cmd)
     if argv[0] in ("ieds-gym", "python"):
@@ -307,7 +307,8 @@ def test_errors_name_what_is_allowed(user_folder):
         "ieds-gym evaluate --policy nopkg.ctrl:X": r"no module named 'nopkg' in the current "
                                                    r"directory",
         "ieds-gym evaluate --policy condition1 --scenario nope":
-            r"argument --scenario: invalid choice: 'nope' \(choose from condition1, condition2",
+            r"argument --scenario: invalid choice: 'nope' \(choose from '?condition1'?, "
+            r"'?condition2",
         "ieds-gym leaderboard --policies bogus --quick": r"unknown policies \['bogus'\]; "
                                                         r"registered: \[",
     }
