@@ -15,6 +15,7 @@ metrics come from them (:mod:`ieds_gym.analysis.metrics`), never from the reward
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -25,7 +26,8 @@ import numpy as np
 from ..physics import layout as L
 from .vector import IEDSVectorEnv
 
-__all__ = ["PolicyError", "PolicyPerLane", "Rollout", "ZeroPolicy", "rollout"]
+__all__ = ["PREDICT_SIGNATURE", "PolicyError", "PolicyPerLane", "Rollout", "ZeroPolicy",
+           "bind_env", "check_predict", "rollout"]
 
 
 class PolicyError(ValueError):
@@ -106,6 +108,58 @@ class Rollout:
         return [None if s == L.ST_OK else L.STATUS_TEXT[int(s)] for s in self.status]
 
 
+#: The call the evaluator makes (stable-baselines3's ``predict``).
+PREDICT_SIGNATURE = ("predict(self, observation, state=None, episode_start=None, "
+                     "deterministic=True) -> (action, state)")
+
+
+def check_predict(policy: Any, name: str) -> None:
+    """Refuse, with the expected signature, a ``predict`` that cannot take SB3's call.
+
+    Raises:
+        PolicyError: no ``predict``, or one whose parameters do not accept
+            ``predict(observation, state=..., episode_start=..., deterministic=...)``.
+    """
+    predict = getattr(policy, "predict", None)
+    if not callable(predict):
+        raise PolicyError(f"policy {name!r} ({type(policy).__name__}) has no predict method; "
+                          f"expected {PREDICT_SIGNATURE}")
+    try:
+        sig = inspect.signature(predict)
+    except (TypeError, ValueError):  # a builtin without a signature: let the call decide
+        return
+    try:
+        sig.bind(None, state=None, episode_start=None, deterministic=True)
+    except TypeError as e:
+        raise PolicyError(f"policy {name!r}: {type(policy).__name__}.predict{sig} cannot take "
+                          f"the evaluator's call ({e}); expected {PREDICT_SIGNATURE}, as in "
+                          "stable-baselines3") from None
+
+
+def bind_env(policy: Any, name: str, config: Any) -> None:
+    """Check ``predict`` (:func:`check_predict`) and hand the policy the env configuration.
+
+    A policy that defines ``set_env_config(config)`` receives the env's
+    :class:`~ieds_gym.envs.config.EnvConfig` (``max_voltage``, ``action_mode``,
+    ``action_period``, ``control_period``, ``scenario``, ``params``, ...) once, before its
+    first ``predict``; it may raise ``ValueError`` to refuse a configuration it was not written
+    for (a controller tuned for 10 V under a 2 V env), rather than run wrong quietly.
+
+    Raises:
+        PolicyError: a bad ``predict``, or ``set_env_config`` refused the configuration.
+    """
+    check_predict(policy, name)
+    hook = getattr(policy, "set_env_config", None)
+    if callable(hook):
+        try:
+            hook(config)
+        except (ValueError, TypeError, KeyError) as e:
+            raise PolicyError(f"policy {name!r} refuses this env configuration "
+                              f"(max_voltage = {config.max_voltage} V, action_mode = "
+                              f"{config.action_mode!r}, action_period = "
+                              f"{config.action_period}): {e}") from e
+
+
 def _check_action(name: str, act: Any, n: int, dim: int) -> np.ndarray:
     a = np.asarray(act, dtype=np.float32)
     if a.shape != (n, dim):
@@ -141,11 +195,8 @@ def rollout(policy: Any, env_kwargs: Mapping[str, Any] | None, seeds: Sequence[i
             non-finite actions.
         ValueError: bad env arguments or seeds (the env's own errors).
     """
-    if not callable(getattr(policy, "predict", None)):
-        raise PolicyError(f"policy {name or type(policy).__name__!r} ({type(policy).__name__}) "
-                          "has no predict(observation, state, episode_start, deterministic) "
-                          "method")
     name = name or type(policy).__name__
+    check_predict(policy, name)
     seeds = [int(s) for s in seeds]
     n = len(seeds)
     if n == 0:
@@ -153,6 +204,7 @@ def rollout(policy: Any, env_kwargs: Mapping[str, Any] | None, seeds: Sequence[i
     kwargs = {**(env_kwargs or {}), "record_periods": True}
     venv = IEDSVectorEnv(num_envs=n, autoreset_mode="Disabled", max_episode_steps=n_steps,
                          **kwargs)
+    bind_env(policy, name, venv.config)  # set_env_config(config), where the policy has it
     dim = int(venv.single_action_space.shape[0])
     ap = venv.config.action_period
     steps = venv.max_episode_steps

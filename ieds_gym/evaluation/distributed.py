@@ -213,7 +213,9 @@ PARTIAL_FILE = "cells_finished.jsonl"
 
 def ray_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry],
                     seeds: Sequence[int], out_dir: str | Path, *, address: str | None = LOCAL,
-                    progress: bool = True, env_id: str = ENV_ID) -> dict[str, Any]:
+                    progress: bool = True, env_id: str = ENV_ID,
+                    fixed: dict[str, dict[str, list[dict[str, Any]]]] | None = None
+                    ) -> dict[str, Any]:
     """:func:`~ieds_gym.evaluation.report.run_leaderboard` with the cells as Ray tasks; the
     outputs are the serial run's, byte for byte (``meta.wall_s`` aside, which differs between
     any two runs).
@@ -228,6 +230,7 @@ def ray_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
     partial_path.unlink(missing_ok=True)
     with ray_session(address):
         res = run_leaderboard(policies, entries, seeds, out, env_id=env_id, progress=progress,
+                              fixed=fixed,
                               run_cells=functools.partial(ray_cells,
                                                           finished_log=partial_path))
     partial_path.unlink(missing_ok=True)

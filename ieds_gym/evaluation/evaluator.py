@@ -17,13 +17,22 @@ from typing import Any
 import numpy as np
 
 from ..analysis import metrics
-from ..envs.rollout import PolicyError, Rollout, ZeroPolicy, rollout
+from ..envs.rollout import (
+    PREDICT_SIGNATURE,
+    PolicyError,
+    Rollout,
+    ZeroPolicy,
+    bind_env,
+    check_predict,
+    rollout,
+)
 from ..physics import layout as L
 from .stats import normalized_score
 from .suite import SuiteEntry
 
-__all__ = ["METRICS", "PolicyError", "PolicySpec", "ZeroPolicy", "add_paired_metrics",
-           "evaluate_entry", "lane_metrics", "leaderboard_row", "run_entry"]
+__all__ = ["METRICS", "PREDICT_SIGNATURE", "PolicyError", "PolicySpec", "ZeroPolicy",
+           "add_paired_metrics", "bind_env", "check_predict", "evaluate_entry", "lane_metrics",
+           "leaderboard_row", "run_entry"]
 
 #: Metrics per (policy, entry, seed); lower is better for all but ``Te_pp_reduction_pct``.
 METRICS: dict[str, str] = {
@@ -46,6 +55,10 @@ class PolicySpec:
             ``max_voltage``); the suite sets scenario, duration, randomisation and records.
         kind: "reference", "classical", "agent" or "user".
         source: where it comes from (module, path, command).
+        spec: what was run, as a user types it (``module:object``, ``file.py:Object``, a
+            model path; :mod:`ieds_gym.evaluation.specs`); default: ``source``.
+        hash: SHA-256 of the file that defines the policy, or of its weights.
+        trained_on: for a trained policy, what it was trained on (env id, scenario).
     """
 
     name: str
@@ -53,6 +66,9 @@ class PolicySpec:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     kind: str = "classical"
     source: str = ""
+    spec: str = ""
+    hash: str = ""
+    trained_on: str = ""
 
 
 def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],

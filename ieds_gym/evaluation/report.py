@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -14,6 +15,7 @@ from .. import __version__
 from .._io import save_figure, write_json, write_manifest, write_text
 from .cache import ResultsCache, run_cell
 from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate_entry, finite
+from .html import write_page
 from .stats import iqm_ci, mean_ci
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 
@@ -58,7 +60,9 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
                     seeds: Sequence[int] = EVAL_SEEDS, out_dir: str | Path | None = None,
                     env_id: str = ENV_ID, progress: bool = True,
                     cache: ResultsCache | None = None,
-                    run_cells: CellRunner | None = None) -> dict[str, Any]:
+                    run_cells: CellRunner | None = None,
+                    fixed: dict[str, dict[str, list[dict[str, Any]]]] | None = None
+                    ) -> dict[str, Any]:
     """Evaluate every policy on every entry and seed; aggregate; write the outputs.
 
     ``policies`` must contain "none" (no compensation) and should contain "qpmr_ffhc"
@@ -67,7 +71,11 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
     which runner ran them. With ``cache``, finished cells are stored as they come and cached
     ones are not recomputed (:mod:`ieds_gym.evaluation.cache`); a cell whose policy fails is
     marked failed with the reason and the run goes on.
+    ``fixed``: per-entry, per-policy rows that are taken as they are instead of run (the
+    published table's, :mod:`ieds_gym.evaluation.published`); the policies that were run are
+    then marked ``"added": true`` in ``overall``.
     """
+    fixed = fixed or {}
     names = [p.name for p in policies]
     if "none" not in names:
         raise ValueError("policies must include 'none' (no compensation): reductions and "
@@ -78,9 +86,12 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(policies) * len(entries), desc="leaderboard", unit="run")
+        n_fixed = sum(p.name in fixed.get(e.name, {}) for p in policies for e in entries)
+        bar = tqdm(total=len(policies) * len(entries) - n_fixed, desc="leaderboard",
+                   unit="run")
     t0 = time.perf_counter()
-    cells = [(spec, entry) for entry in entries for spec in policies]
+    cells = [(spec, entry) for entry in entries for spec in policies
+             if spec.name not in fixed.get(entry.name, {})]
 
     def done(i: int) -> None:
         if bar is not None:
@@ -96,6 +107,9 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
     for entry in entries:
         rows: dict[str, list[dict[str, Any]]] = {}
         for spec in policies:
+            if spec.name in fixed.get(entry.name, {}):
+                rows[spec.name] = copy.deepcopy(fixed[entry.name][spec.name])
+                continue
             rows[spec.name], trace = next(results)
             traces.setdefault(entry.name, {}).update(trace)
         add_paired_metrics(rows)
@@ -104,11 +118,15 @@ def run_leaderboard(policies: Sequence[PolicySpec], entries: Sequence[SuiteEntry
         bar.close()
     wall = time.perf_counter() - t0
     result = aggregate(per_entry, policies, entries, seeds, env_id)
+    if fixed:
+        for o in result["overall"]:
+            o["added"] = not all(o["policy"] in fixed.get(e.name, {}) for e in entries)
     if out_dir is not None:
         write_outputs(result, per_entry, policies, entries, Path(out_dir))
         for name, tr in traces.items():
             if name in ("condition1", "sensor_offset"):
                 plot_spectra(tr, name, Path(out_dir) / f"spectra_{name}.png")
+        write_page(result, out_dir)  # index.html, after the figures it embeds
         write_manifest(out_dir, exclude=["cache"])
     # after writing: the files hold results only, so a re-run (cached or not) is byte-identical
     result["meta"]["wall_s"] = round(wall, 1)
@@ -130,7 +148,8 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
                     continue
                 m, lo, hi = mean_ci(vals)
                 records.append({
-                    "policy": spec.name, "kind": spec.kind, "scenario": entry.name,
+                    "policy": spec.name, "kind": spec.kind, "spec": spec.spec or spec.source,
+                    "hash": spec.hash, "scenario": entry.name,
                     "group": entry.group, "metric": metric, "unit": unit, "mean": m,
                     "ci95_low": lo, "ci95_high": hi, "n_seeds": len(vals),
                     "n_diverged": n_div, "seeds": [int(s) for s in seeds], "env_id": env_id,
@@ -143,7 +162,8 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
         scores, red = by_entry("score"), by_entry("Te_pp_reduction_pct")
         n_div = sum(r["diverged"] for e in entries for r in per_entry[e.name][spec.name])
         row = {"policy": spec.name, "kind": spec.kind, "source": spec.source,
-               "n_diverged": n_div}
+               "spec": spec.spec or spec.source, "hash": spec.hash,
+               "trained_on": spec.trained_on, "n_diverged": n_div}
         if any(scores):
             row["score_iqm"], row["score_ci95_low"], row["score_ci95_high"] = iqm_ci(scores)
         if any(red):
@@ -189,7 +209,8 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
               if "score_iqm" in o else "-")
         rd = (f"{o['reduction_iqm']:.1f} [{o['reduction_ci95_low']:.1f}, "
               f"{o['reduction_ci95_high']:.1f}]" if "reduction_iqm" in o else "-")
-        lines.append(f"| {i} | {o['policy']} | {o['kind']} | {sc} | {rd} | {o['n_diverged']} |")
+        name = o["policy"] + (" (new)" if o.get("added") else "")
+        lines.append(f"| {i} | {name} | {o['kind']} | {sc} | {rd} | {o['n_diverged']} |")
     if result.get("failed"):
         lines += ["", "## Failed cells (the policy raised or returned invalid actions; no "
                   "metrics)", "", "| policy | entry | reason |", "|---|---|---|"]
