@@ -153,7 +153,7 @@ def _window_weights(window: str, n: int) -> np.ndarray:
     if window == "hann":
         # Periodic Hann (scipy's default, fftbins=True): exact zero leakage between lines
         # whose periods fit the window.
-        return signal.get_window("hann", n)
+        return np.asarray(signal.get_window("hann", n), dtype=float)
     if window == "rect":
         return np.ones(n)
     raise ValueError(f"window must be one of {list(WINDOWS)}; got {window!r}")
@@ -557,7 +557,8 @@ def peak_frequencies(t: npt.ArrayLike, x: npt.ArrayLike, centres: Mapping[str, f
     rel = _as_finite_float(rel, "rel")
     if not 0.0 < rel < 1.0:
         raise ValueError(f"rel must lie in (0, 1); got {rel}")
-    n_fft = fft.next_fast_len(max(t_arr.size, int(math.ceil(1.0 / (PEAK_BIN_HZ * dt)))))
+    n_min = max(t_arr.size, int(math.ceil(1.0 / (PEAK_BIN_HZ * dt))))
+    n_fft = fft.next_fast_len(n_min) or n_min  # (typed Optional; never None for n_min > 0)
     amp = np.abs(np.fft.rfft(_window_weights("hann", t_arr.size) * (x_arr - np.mean(x_arr)),
                              n_fft))
     df = 1.0 / (n_fft * dt)

@@ -183,6 +183,7 @@ def run_with_policies(scenario: Scenario, policies: Mapping[str, Any], *,
         records up to the failure and its ``status``.
     """
     without = run_scenario(scenario, dt=dt, progress=progress)
+    assert without.records is not None  # a finished run always has its records
     if without.status != L.ST_OK:
         raise DivergenceError(f"the uncompensated drive of {scenario.name!r} failed: "
                               f"{without.summary['status']}", without.records, without.status)
@@ -221,7 +222,7 @@ def run_with_policy(scenario: Scenario, policy: Any, *, name: str | None = None,
     """Run one policy closed loop on ``scenario``: ``(with, without)`` results, see
     :func:`run_with_policies`; ``name`` (default the class name) labels the summary.
     """
-    name = name or getattr(policy, "name", None) or type(policy).__name__
+    name = str(name or getattr(policy, "name", None) or type(policy).__name__)
     res, without = run_with_policies(scenario, {name: policy}, env_kwargs=env_kwargs, dt=dt,
                                      seed=seed, window=window, progress=progress)
     return res[name], without

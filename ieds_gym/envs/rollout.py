@@ -205,7 +205,7 @@ def rollout(policy: Any, env_kwargs: Mapping[str, Any] | None, seeds: Sequence[i
     venv = IEDSVectorEnv(num_envs=n, autoreset_mode="Disabled", max_episode_steps=n_steps,
                          **kwargs)
     bind_env(policy, name, venv.config)  # set_env_config(config), where the policy has it
-    dim = int(venv.single_action_space.shape[0])
+    dim = int(venv.config.n_action)
     ap = venv.config.action_period
     steps = venv.max_episode_steps
     rec = np.empty((n, steps * ap, L.N_REC))

@@ -221,9 +221,11 @@ class ResultsCache:
                 trace = scratch.get(name) if i == 0 else None
                 self.put(spec, entry, env_id, row, trace)
                 got[int(row["seed"])] = (row, trace)
-        if traces is not None and seeds and got[seeds[0]][1] is not None:
-            traces[name] = got[seeds[0]][1]
-        return [got[s][0] for s in seeds]
+        done = {s: v for s, v in got.items() if v is not None}
+        first_trace = done[seeds[0]][1] if seeds else None
+        if traces is not None and first_trace is not None:
+            traces[name] = first_trace
+        return [done[s][0] for s in seeds]
 
 
 def failed_rows(seeds: Sequence[int], reason: str) -> list[dict[str, Any]]:

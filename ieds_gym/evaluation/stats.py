@@ -21,7 +21,7 @@ BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 20250806  # fixed: two runs of the leaderboard give identical tables
 
 
-def _check(x: Sequence[float], name: str) -> np.ndarray:
+def _check(x: Sequence[float] | np.ndarray, name: str) -> np.ndarray:
     a = np.asarray(x, dtype=float).ravel()
     if a.size == 0:
         raise ValueError(f"{name}: empty sample; need at least one value")
@@ -85,7 +85,7 @@ def iqm_ci(groups: Sequence[Sequence[float]], confidence: float = 0.95
     return point, float(lo), float(hi)
 
 
-def iqm(x: Sequence[float]) -> float:
+def iqm(x: Sequence[float] | np.ndarray) -> float:
     """Interquartile mean: the mean of the middle 50 % (trim 25 % each side)."""
     a = _check(x, "x")
     return float(stats.trim_mean(a, 0.25))
