@@ -3,9 +3,7 @@ energy-consistent coupling, and the paper's Condition 1 / 2 figures."""
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,11 +20,6 @@ from ieds_gym.physics.motor import clarke, inv_clarke, inv_park, park, torque
 from ieds_gym.physics.params import IEDSParams, ParameterError, paper_preset
 from ieds_gym.physics.simulator import Simulator
 from ieds_gym.tasks.scenarios import condition1, condition2_differential
-
-FIG = json.loads((Path(__file__).resolve().parents[2] / "shared" / "paper" /
-                  "paper_figures.json").read_text()) if (
-    Path(__file__).resolve().parents[2] / "shared" / "paper" / "paper_figures.json").exists() \
-    else None
 
 
 @pytest.fixture(scope="module")
