@@ -165,7 +165,7 @@ def test_corrupted_cache_file_is_recomputed(tmp_path):
 
 def test_cli_no_cache_recomputes(tmp_path, tiny_suite):
     argv = ["evaluate", "--policy", "none", "--scenario", "condition1", "--seeds", "20000",
-            "--out", str(tmp_path)]
+            "--no-references", "--out", str(tmp_path)]  # one cell: none alone
     assert main(argv) == 0
     first = (tmp_path / "evaluate_none_condition1.json").read_bytes()
     rows = list((tmp_path / "cache").rglob("*.json"))

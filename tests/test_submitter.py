@@ -132,7 +132,7 @@ def test_compile_notice_once_with_its_time_and_silent_from_cache(tmp_path):
     assert lines[0].startswith("ieds-gym: compiling numba kernels on first use")
     m = re.fullmatch(r"ieds-gym: compiled 1 numba kernel\(s\) in (\d+\.\d) s \(first use.*",
                      lines[1])
-    assert m and 0.0 < float(m.group(1)) < 120
+    assert m and 0.0 <= float(m.group(1)) < 120  # a tiny kernel can round to 0.0 s
     second = sh(f"python -c {shlex.quote(code)}", tmp_path, env)
     assert second.returncode == 0 and second.stdout.strip() == "4.0"
     assert "ieds-gym:" not in second.stderr  # loaded from the cache: nothing to say
