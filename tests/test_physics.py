@@ -56,7 +56,7 @@ def test_rl_circuit_step_response_closed_form():
     work = np.zeros(WORK_SHAPE)
     aux0 = np.zeros(L.N_AUX)
     U = 0.5
-    ext = np.zeros(8)
+    ext = np.zeros(L.N_EXT)
     t_end = 0.02
     n_periods = int(round(t_end / 1e-4))
     for _ in range(n_periods):
@@ -134,7 +134,7 @@ def test_linearised_stiffness_symmetric_and_kernel_consistent():
     Knum = np.zeros((17, 17))
     dx = np.zeros(L.N_STATE)
     aux = np.zeros(L.N_AUX)
-    ext = np.zeros(8)
+    ext = np.zeros(L.N_EXT)
     for j, qi in enumerate(q_idx):
         h = 1e-9 if j < 8 else 1e-10
         acc = []
