@@ -2,7 +2,7 @@
 
 ``agents/configs/<Name>-v<k>.toml`` holds everything a training run needs for
 ``ieds_gym/<Name>-v<k>`` (``<Name>-v<k>.<variant>.toml`` are alternative configs of the same id,
-e.g. ``TorqueRipple-v0.residual.toml``; pass them with ``--config``): the env arguments, the
+e.g. ``TorqueRipple-v1.residual.toml``; pass them with ``--config``): the env arguments, the
 PPO hyperparameters, ``n_envs``, the VecNormalize settings, the evaluation and checkpoint
 frequencies, the training seeds and the residual mode. :func:`load_config` reads a file with
 the standard library's ``tomllib`` and validates every key: unknown keys, wrong types and
@@ -14,7 +14,7 @@ The env arguments are also checked by the environment's own validation
 File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
 
     config_version = 1                     # required: revision of this file's hyperparameters
-    env_id = "ieds_gym/TorqueRipple-v0"    # required: must match the file name (before any
+    env_id = "ieds_gym/TorqueRipple-v1"    # required: must match the file name (before any
                                            # ".<variant>")
     description = "..."
 

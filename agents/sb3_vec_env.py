@@ -13,7 +13,7 @@ Example::
     from stable_baselines3.common.vec_env import VecMonitor
     from agents.sb3_vec_env import make_sb3_vec_env
 
-    venv = VecMonitor(make_sb3_vec_env("ieds_gym/TorqueRipple-v0", num_envs=16))
+    venv = VecMonitor(make_sb3_vec_env("ieds_gym/TorqueRipple-v1", num_envs=16))
     PPO("MlpPolicy", venv).learn(100_000)
 """
 
@@ -180,7 +180,7 @@ class IEDSSB3VecEnv(VecEnv):
         return list(frames)
 
 
-def make_sb3_vec_env(env_id: str = "ieds_gym/TorqueRipple-v0", num_envs: int = 1,
+def make_sb3_vec_env(env_id: str = "ieds_gym/TorqueRipple-v1", num_envs: int = 1,
                      full_info: bool = True, **env_kwargs: Any) -> IEDSSB3VecEnv:
     """Build the batched env through ``gymnasium.make_vec`` and wrap it for SB3.
 

@@ -1,8 +1,8 @@
 """Train stable-baselines3 PPO on the batched environment (``ieds-gym train``).
 
-``ieds-gym train --env ieds_gym/TorqueRipple-v0 [--config FILE] [--timesteps N] [--n-envs K]
+``ieds-gym train --env ieds_gym/TorqueRipple-v1 [--config FILE] [--timesteps N] [--n-envs K]
 [--seed S] [--out DIR] [--name NAME]`` reads the env id's config (:mod:`agents.config`;
-default ``agents/configs/<Name>-v0.toml``), builds the batched env through the SB3 adapter
+default ``agents/configs/<Name>-v1.toml``), builds the batched env through the SB3 adapter
 (:func:`agents.sb3_vec_env.make_sb3_vec_env`), wrapped in ``VecMonitor`` and ``VecNormalize``
 (and, in the residual mode, :class:`agents.wrappers.ResidualVecEnvWrapper` inside them), and
 trains PPO. ``ieds-gym train --resume DIR`` continues an interrupted run (below).
@@ -88,10 +88,10 @@ class ResumeError(ValueError):
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the ``train`` command's arguments to ``parser`` (and return it)."""
-    parser.add_argument("--env", default="ieds_gym/TorqueRipple-v0",
+    parser.add_argument("--env", default="ieds_gym/TorqueRipple-v1",
                         help="registered env id (default: %(default)s)")
     parser.add_argument("--config", default=None,
-                        help="TOML config (default: agents/configs/<Name>-v0.toml of --env)")
+                        help="TOML config (default: agents/configs/<Name>-v1.toml of --env)")
     parser.add_argument("--timesteps", type=positive_int, default=None,
                         help="total agent steps over all lanes (default: the config's)")
     parser.add_argument("--n-envs", type=positive_int, default=None,
@@ -99,7 +99,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--seed", type=seed_arg, default=None,
                         help="training seed (default: the config's first seed)")
     parser.add_argument("--out", default=None,
-                        help="output directory (default: runs/<Name>-v0_seed<S>)")
+                        help="output directory (default: runs/<Name>-v1_seed<S>)")
     parser.add_argument("--name", default=None,
                         help="name of the exported policy (default: the output directory's)")
     parser.add_argument("--resume", default=None, metavar="RUN_DIR",

@@ -351,7 +351,7 @@ def main(argv: list[str] | None = None, make_base: Callable[[str], Any] | None =
     """``ieds-gym tune``; returns the exit status (0 done, 1 trials failed, 2 bad arguments)."""
     ap = argparse.ArgumentParser(prog="ieds-gym tune", description="Hyperparameter search "
                                  "with Ray Tune and Optuna over a config's [tune] space.")
-    ap.add_argument("--env", default="ieds_gym/TorqueRipple-v0", help="registered env id")
+    ap.add_argument("--env", default="ieds_gym/TorqueRipple-v1", help="registered env id")
     ap.add_argument("--config", default=None, help="TOML config with a [tune] section")
     ap.add_argument("--trials", type=int, default=8, help="sampled configurations")
     ap.add_argument("--out", default=None, help="output directory (default runs/tune_<Name>)")

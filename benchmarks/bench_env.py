@@ -33,7 +33,7 @@ import numpy as np
 import ieds_gym
 from ieds_gym.envs import IEDSVectorEnv
 
-ENV_ID = "ieds_gym/TorqueRipple-v0"
+ENV_ID = "ieds_gym/TorqueRipple-v1"
 
 
 def _time_loop(step: Callable[[int], None], n: int, repeats: int) -> float:

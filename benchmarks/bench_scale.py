@@ -3,7 +3,7 @@
 Measures, side by side in one run:
 
 * the quick leaderboard (``ieds-gym leaderboard --quick``: every registered policy x 5 entries
-  x 3 seeds), and ``--seeds`` short training runs of the shipped TorqueRipple-v0 config;
+  x 3 seeds), and ``--seeds`` short training runs of the shipped TorqueRipple-v1 config;
 * serial with 1 numba thread (torch 1 thread), serial with numba's default threads (the
   command without ``--ray``), and Ray with 1, 2, ... single-CPU workers up to the machine's
   cores (each worker 1 numba thread, 1 torch thread; ``--ray`` on the whole machine is the
@@ -153,10 +153,10 @@ def train_runs(workers: list[int], n_seeds: int, timesteps: int, out: Path) -> N
     from agents.config import load_config
     from agents.distributed import run_seeds
 
-    cfg = load_config(None, env_id="ieds_gym/TorqueRipple-v0")
+    cfg = load_config(None, env_id="ieds_gym/TorqueRipple-v1")
     seeds = list(range(n_seeds))
     run_seeds(cfg, [100], out / "warmup", timesteps=64, progress_bar=False)  # imports, caches
-    table = Table(f"{n_seeds} training seeds x {timesteps} steps (TorqueRipple-v0 config, "
+    table = Table(f"{n_seeds} training seeds x {timesteps} steps (TorqueRipple-v1 config, "
                   f"{cfg.train['n_envs']} lanes)")
 
     def on_ray(tag: str) -> None:
@@ -165,7 +165,7 @@ def train_runs(workers: list[int], n_seeds: int, timesteps: int, out: Path) -> N
 
     def same(tag: str) -> str:
         for seed in seeds:
-            a, b = (np.load(out / x / f"TorqueRipple-v0_seed{seed}" / "policy" / "policy.npz")
+            a, b = (np.load(out / x / f"TorqueRipple-v1_seed{seed}" / "policy" / "policy.npz")
                     for x in ("serial1", tag))
             if sorted(a) != sorted(b) or any(not np.array_equal(a[k], b[k]) for k in a):
                 return "DIFFERENT"

@@ -46,10 +46,10 @@ HERE = Path(__file__).resolve().parent
 #: the checkout measured (``--code`` changes it)
 CODE_ROOT = HERE.parent
 #: short name -> (env id, config variant)
-CONFIGS = {"harmonic": ("ieds_gym/TorqueRipple-v0", None),
-           "dq": ("ieds_gym/TorqueRipple-v0", "dq"),
-           "residual": ("ieds_gym/TorqueRipple-v0", "residual"),
-           "bearing": ("ieds_gym/BearingForce-v0", None)}
+CONFIGS = {"harmonic": ("ieds_gym/TorqueRipple-v1", None),
+           "dq": ("ieds_gym/TorqueRipple-v1", "dq"),
+           "residual": ("ieds_gym/TorqueRipple-v1", "residual"),
+           "bearing": ("ieds_gym/BearingForce-v1", None)}
 
 
 def env_speed(cfg: Any, n: int, seconds: float) -> tuple[float, float]:

@@ -1,6 +1,6 @@
 """Which action parameterisation learns best? raw d-q, harmonic, residual on QPMR+FFHC.
 
-Trains PPO on ``ieds_gym/TorqueRipple-v0`` (Condition 1) with each shipped config, for its own
+Trains PPO on ``ieds_gym/TorqueRipple-v1`` (Condition 1) with each shipped config, for its own
 budget (``total_timesteps``) or for the same wall-clock budget (``--budget-s``), then measures
 the TRUE torque ripple of the deterministic exported policy over whole electrical periods
 (scenario time 0.5-1.5 s, :mod:`agent_eval`) against no compensation and QPMR+FFHC, on
@@ -8,10 +8,10 @@ Condition 1 and, to see how each parameterisation transfers, on two operating po
 saw and on ``sensor_offset``.
 Every parameterisation has the same voltage authority, +-2 V per axis:
 
-* ``dq`` (``agents/configs/TorqueRipple-v0.dq.toml``): the raw d-q voltage at the control rate;
-* ``harmonic`` (``TorqueRipple-v0.toml``, the shipped agent's): 12 Fourier coefficients of
+* ``dq`` (``agents/configs/TorqueRipple-v1.dq.toml``): the raw d-q voltage at the control rate;
+* ``harmonic`` (``TorqueRipple-v1.toml``, the shipped agent's): 12 Fourier coefficients of
   orders 1, 6, 12, updated every 50 control periods;
-* ``residual`` (``TorqueRipple-v0.residual.toml``): QPMR+FFHC (``baselines.policies``) plus
+* ``residual`` (``TorqueRipple-v1.residual.toml``): QPMR+FFHC (``baselines.policies``) plus
   0.2 x 10 V x the agent's d-q action at the control rate.
 
 The learning curve is the training-time evaluation (deterministic, 0.3 s episodes) as the mean
@@ -42,7 +42,7 @@ from agents.train import train  # noqa: E402
 from agents.wrappers import ResidualPolicy  # noqa: E402
 from ieds_gym.tasks.scenarios import operating_point  # noqa: E402
 
-ENV_ID = "ieds_gym/TorqueRipple-v0"
+ENV_ID = "ieds_gym/TorqueRipple-v1"
 VARIANTS = {"harmonic": None, "dq": "dq", "residual": "residual"}
 #: (label, scenario) of the transfer check: operating points not trained on.
 TRANSFER = (("sensor_offset", "sensor_offset"),

@@ -37,9 +37,9 @@ from agents.wrappers import ResidualPolicy  # noqa: E402
 
 MODELS = ROOT / "agents" / "models"
 #: name -> (env id, config variant or None)
-AGENTS = {"ppo_torque_ripple": ("ieds_gym/TorqueRipple-v0", None),
-          "ppo_bearing_force": ("ieds_gym/BearingForce-v0", None),
-          "ppo_torque_ripple_residual": ("ieds_gym/TorqueRipple-v0", "residual")}
+AGENTS = {"ppo_torque_ripple": ("ieds_gym/TorqueRipple-v1", None),
+          "ppo_bearing_force": ("ieds_gym/BearingForce-v1", None),
+          "ppo_torque_ripple_residual": ("ieds_gym/TorqueRipple-v1", "residual")}
 
 
 def _fmt_bz(v: list[float]) -> str:

@@ -2,8 +2,8 @@
 
 Importing the package registers the Gymnasium ids (the env modules load lazily, at make):
 
-* ``ieds_gym/TorqueRipple-v0``: reward on the electromagnetic torque ripple;
-* ``ieds_gym/BearingForce-v0``: reward on the dynamic bearing-force fluctuation.
+* ``ieds_gym/TorqueRipple-v1``: reward on the electromagnetic torque ripple;
+* ``ieds_gym/BearingForce-v1``: reward on the dynamic bearing-force fluctuation.
 
 Both are :class:`ieds_gym.envs.IEDSEnv` (``gymnasium.make``) and
 :class:`ieds_gym.envs.IEDSVectorEnv` (``gymnasium.make_vec``). They register no fixed time
@@ -26,8 +26,8 @@ except PackageNotFoundError:  # run from a checkout that was never installed
 
 #: Registered ids and their reward mode.
 ENV_IDS: dict[str, str] = {
-    "ieds_gym/TorqueRipple-v0": "torque_ripple",
-    "ieds_gym/BearingForce-v0": "bearing_force",
+    "ieds_gym/TorqueRipple-v1": "torque_ripple",
+    "ieds_gym/BearingForce-v1": "bearing_force",
 }
 for _id, _mode in ENV_IDS.items():
     if _id not in registry:

@@ -99,7 +99,7 @@ def _with(section: str | None, key: str, value) -> dict:
                                             r"reward_mode comes from env_id"),
     ("env", "action_period", 2.5, r"\[env\] action_period = 2.5 has the wrong type; allowed: "
                                   r"an integer"),
-    ("env", "action_mode", "fourier", r"\[env\] is refused by ieds_gym/TorqueRipple-v0: "
+    ("env", "action_mode", "fourier", r"\[env\] is refused by ieds_gym/TorqueRipple-v1: "
                                       r"action_mode = 'fourier' is unknown; allowed"),
     ("env", "episode_duration", 0.0512, r"\[env\] is refused.*episode_duration = 0.0512 s is "
                                         r"not a whole number of agent steps"),
@@ -124,21 +124,21 @@ def test_missing_required_keys_and_non_tables():
 
 def test_file_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"does not exist; the shipped configs are "
-                                          r"\['BearingForce-v0.toml', .*'TorqueRipple-v0.toml'\]"):
+                                          r"\['BearingForce-v1.toml', .*'TorqueRipple-v1.toml'\]"):
         load_config(tmp_path / "nope.toml")
-    bad = tmp_path / "TorqueRipple-v0.toml"
+    bad = tmp_path / "TorqueRipple-v1.toml"
     bad.write_text("[ppo\nn_steps = 3\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
     other = tmp_path / "Mine.toml"
     other.write_text(config_path(IDS[0]).read_text())
     with pytest.raises(ConfigError, match=r"does not match the file name 'Mine.toml'; name the "
-                                          r"file TorqueRipple-v0.toml or TorqueRipple-v0.<va"):
+                                          r"file TorqueRipple-v1.toml or TorqueRipple-v1.<va"):
         load_config(other)
-    variant = tmp_path / "TorqueRipple-v0.mine.toml"
+    variant = tmp_path / "TorqueRipple-v1.mine.toml"
     variant.write_text(config_path(IDS[0]).read_text())
     assert load_config(variant, env_id=IDS[0]).env_id == IDS[0]
-    with pytest.raises(ConfigError, match=r"training was asked for 'ieds_gym/BearingForce-v0'"):
+    with pytest.raises(ConfigError, match=r"training was asked for 'ieds_gym/BearingForce-v1'"):
         load_config(config_path(IDS[0]), env_id=IDS[1])
     with pytest.raises(ConfigError, match=r"env id 'x' is unknown"):
         config_path("x")

@@ -14,7 +14,7 @@ from agents.train import add_train_arguments, run_train
 
 TINY = """
 config_version = 1
-env_id = "ieds_gym/TorqueRipple-v0"
+env_id = "ieds_gym/TorqueRipple-v1"
 description = "smoke test"
 
 [env]
@@ -47,7 +47,7 @@ def _args(*argv: str) -> argparse.Namespace:
 
 
 def _config(tmp_path, residual: str = "enabled = false"):
-    p = tmp_path / "TorqueRipple-v0.toml"
+    p = tmp_path / "TorqueRipple-v1.toml"
     p.write_text(TINY.format(residual=residual))
     return p
 
@@ -55,7 +55,7 @@ def _config(tmp_path, residual: str = "enabled = false"):
 def test_train_writes_one_named_policy_checkpoints_logs_and_manifest(tmp_path, capsys):
     cfg = _config(tmp_path)
     out = tmp_path / "run"
-    rc = run_train(_args("--env", "ieds_gym/TorqueRipple-v0", "--config", str(cfg),
+    rc = run_train(_args("--env", "ieds_gym/TorqueRipple-v1", "--config", str(cfg),
                          "--timesteps", "64", "--n-envs", "2", "--seed", "3", "--out",
                          str(out), "--name", "mine"))
     assert rc == 0
@@ -131,8 +131,8 @@ def test_train_errors_are_clear(tmp_path, capsys):
         _args("--config", str(cfg), "--timesteps", "0")
     assert e.value.code == 2
     assert "argument --timesteps: invalid count value: '0'" in capsys.readouterr().err
-    assert run_train(_args("--env", "ieds_gym/BearingForce-v0", "--config", str(cfg))) == 2
-    assert "training was asked for 'ieds_gym/BearingForce-v0'" in capsys.readouterr().err
+    assert run_train(_args("--env", "ieds_gym/BearingForce-v1", "--config", str(cfg))) == 2
+    assert "training was asked for 'ieds_gym/BearingForce-v1'" in capsys.readouterr().err
 
 
 def test_residual_training_with_a_base_policy(tmp_path):

@@ -142,12 +142,12 @@ def test_sb3_evaluate_policy_runs_the_baseline():
 
     from agents.sb3_vec_env import make_sb3_vec_env
 
-    venv = VecMonitor(make_sb3_vec_env("ieds_gym/TorqueRipple-v0", num_envs=2,
+    venv = VecMonitor(make_sb3_vec_env("ieds_gym/TorqueRipple-v1", num_envs=2,
                                        episode_duration=0.05, max_episode_steps=500))
     pol = make_policy("qpmr_ffhc")
     mean_r, _ = evaluate_policy(pol, venv, n_eval_episodes=2, deterministic=True)
     venv.close()
-    env = gym.make("ieds_gym/TorqueRipple-v0", episode_duration=0.05, max_episode_steps=500)
+    env = gym.make("ieds_gym/TorqueRipple-v1", episode_duration=0.05, max_episode_steps=500)
     zero_r = 0.0
     env.reset(seed=0)
     for _ in range(500):
@@ -262,7 +262,7 @@ def test_no_controller_diverges_or_saturates(figures):
 def test_random_operating_points_stay_stable(name):
     """Across the env's random operating-point range and randomised drives the baselines keep
     the loop stable and do not make the ripple much worse than the plain drive."""
-    env = gym.make("ieds_gym/TorqueRipple-v0", scenario="random", domain_randomization=True,
+    env = gym.make("ieds_gym/TorqueRipple-v1", scenario="random", domain_randomization=True,
                    episode_duration=0.4, max_episode_steps=4000)
     pol = make_policy(name)
     worse = 0

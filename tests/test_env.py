@@ -66,6 +66,15 @@ def test_registered(env_id):
     assert env.unwrapped.metadata["dt"] == 10e-6
 
 
+@pytest.mark.parametrize("env_id", IDS)
+def test_v0_ids_are_deprecated_in_favour_of_v1(env_id):
+    # the dynamics changed at v1 (Version History): the old id must not silently give v1
+    assert env_id.endswith("-v1")
+    old = env_id[:-1] + "0"
+    with pytest.raises(gym.error.DeprecatedEnv, match=env_id):
+        gym.make(old)
+
+
 def test_version_is_the_installed_package_version():
     from importlib.metadata import version
 
@@ -344,7 +353,7 @@ def test_reward_is_weighted_sum_of_terms():
 
 
 def test_bearing_force_mode_uses_bearing_term():
-    env = gym.make("ieds_gym/BearingForce-v0")
+    env = gym.make("ieds_gym/BearingForce-v1")
     env.reset()
     _, r, *_, info = env.step(ZERO)
     assert r == pytest.approx(-info["reward_terms"]["bearing_force"], rel=1e-12)

@@ -133,12 +133,12 @@ def test_interrupted_run_resumes_from_the_cache_byte_identical(tmp_path, monkeyp
 def test_cache_key_follows_policy_entry_and_seed(tmp_path):
     cache = ResultsCache(tmp_path)
     a = PolicySpec("weak", lambda: Feedback(0.5), kind="user")
-    env = "ieds_gym/TorqueRipple-v0"
+    env = "ieds_gym/TorqueRipple-v1"
     k = cache.key(a, TINY, 3, env)
     assert k == ResultsCache(tmp_path).key(a, TINY, 3, env)  # stable, no object ids
     assert k != cache.key(a, TINY, 4, env)
     assert k != cache.key(a, TINY_OP, 3, env)
-    assert k != cache.key(a, TINY, 3, "ieds_gym/BearingForce-v0")
+    assert k != cache.key(a, TINY, 3, "ieds_gym/BearingForce-v1")
     assert k != ResultsCache(tmp_path).key(PolicySpec("weak", Feedback, {"action_period": 2},
                                                       kind="user"), TINY, 3, env)
     # a model directory's content is part of the policy's hash
@@ -155,11 +155,11 @@ def test_cache_key_follows_policy_entry_and_seed(tmp_path):
 def test_corrupted_cache_file_is_recomputed(tmp_path):
     cache = ResultsCache(tmp_path)
     spec = PolicySpec("none", ZeroPolicy)
-    rows = cache.rows(evaluate_entry, spec, TINY, [5], "ieds_gym/TorqueRipple-v0")
+    rows = cache.rows(evaluate_entry, spec, TINY, [5], "ieds_gym/TorqueRipple-v1")
     (f,) = tmp_path.rglob("*.json")
     f.write_text(f.read_text()[:40])  # e.g. a disk error; atomic writes never leave this
     again = ResultsCache(tmp_path)
-    assert again.rows(evaluate_entry, spec, TINY, [5], "ieds_gym/TorqueRipple-v0") == rows
+    assert again.rows(evaluate_entry, spec, TINY, [5], "ieds_gym/TorqueRipple-v1") == rows
     assert (again.hits, again.misses) == (0, 1)
 
 

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _config(tmp_path: Path, total: int = 2000, checkpoint_freq: int = 32) -> Path:
-    p = tmp_path / "TorqueRipple-v0.toml"
+    p = tmp_path / "TorqueRipple-v1.toml"
     text = TINY.format(residual="enabled = false").replace(
         "total_timesteps = 1000", f"total_timesteps = {total}").replace(
         "checkpoint_freq = 32", f"checkpoint_freq = {checkpoint_freq}").replace(

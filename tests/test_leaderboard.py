@@ -89,7 +89,7 @@ def test_tiny_leaderboard_is_reproducible_and_ranks(tmp_path):
     assert rec[("qpmr_ffhc", "score")]["mean"] == pytest.approx(1.0)
     red = rec[("qpmr_ffhc", "Te_pp_reduction_pct")]
     assert red["mean"] > 10.0 and red["ci95_low"] <= red["mean"] <= red["ci95_high"]
-    assert red["env_id"] == "ieds_gym/TorqueRipple-v0" and red["seeds"] == [3, 4]
+    assert red["env_id"] == "ieds_gym/TorqueRipple-v1" and red["seeds"] == [3, 4]
     assert "package_version" in red and red["suite_version"] == "v2"
     assert (tmp_path / "a" / "ranking.png").exists()
 

@@ -139,7 +139,7 @@ def test_a_task_that_fails_for_good_is_named_and_the_others_kept(tmp_path):
 
 
 def test_two_training_seeds_under_ray_equal_serial(tmp_path, capsys):
-    cfg = tmp_path / "TorqueRipple-v0.toml"
+    cfg = tmp_path / "TorqueRipple-v1.toml"
     cfg.write_text(TINY_CONFIG)
     common = ["--config", str(cfg), "--timesteps", "32", "--seeds", "1", "2", "--no-progress"]
     assert run_seeds_command([*common, "--out", str(tmp_path / "serial")]) == 0
@@ -147,7 +147,7 @@ def test_two_training_seeds_under_ray_equal_serial(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "final evaluation reward over 2 seed(s)" in out
     for s in (1, 2):
-        runs = [tmp_path / d / f"TorqueRipple-v0_seed{s}" for d in ("serial", "ray")]
+        runs = [tmp_path / d / f"TorqueRipple-v1_seed{s}" for d in ("serial", "ray")]
         with np.load(runs[0] / "policy" / "policy.npz") as wa, \
                 np.load(runs[1] / "policy" / "policy.npz") as wb:
             assert sorted(wa) == sorted(wb)
@@ -158,15 +158,15 @@ def test_two_training_seeds_under_ray_equal_serial(tmp_path, capsys):
         ma, mb = (json.loads((r / "manifest.json").read_text()) for r in runs)
         assert ma["seed"] == mb["seed"] == s and ma["timesteps_done"] == mb["timesteps_done"] == 32
         assert f"--seed {s} --out {runs[1]}" in mb["command"]
-    summary = json.loads((tmp_path / "ray" / "TorqueRipple-v0_seeds.json").read_text())
+    summary = json.loads((tmp_path / "ray" / "TorqueRipple-v1_seeds.json").read_text())
     assert [r["seed"] for r in summary["runs"]] == [1, 2] and summary["ray"] == "local"
     assert summary["runs"][0]["eval_seed"] == 10_001 and not summary["failed"]
-    serial = json.loads((tmp_path / "serial" / "TorqueRipple-v0_seeds.json").read_text())
+    serial = json.loads((tmp_path / "serial" / "TorqueRipple-v1_seeds.json").read_text())
     assert summary["final_eval_reward"] == serial["final_eval_reward"]
 
 
 def test_two_trial_tune_writes_a_config_that_train_accepts(tmp_path):
-    cfg = tmp_path / "TorqueRipple-v0.toml"
+    cfg = tmp_path / "TorqueRipple-v1.toml"
     cfg.write_text(TINY_CONFIG + TUNE_SECTION)
     out = tmp_path / "tune"
     assert main(["tune", "--config", str(cfg), "--trials", "2", "--out", str(out),
@@ -174,7 +174,7 @@ def test_two_trial_tune_writes_a_config_that_train_accepts(tmp_path):
     res = json.loads((out / "tune_results.json").read_text())
     assert len(res["trials"]) == 2 and not res["failed"]
     assert res["eval_seed"] == 10_007  # the training-time evaluation env, not the leaderboard's
-    tuned = out / "TorqueRipple-v0.tuned.toml"
+    tuned = out / "TorqueRipple-v1.tuned.toml"
     assert "[tune" not in tuned.read_text()
     rc = main(["train", "--config", str(tuned), "--timesteps", "16", "--out",
                str(tmp_path / "train"), "--no-progress"])
@@ -185,7 +185,7 @@ def test_two_trial_tune_writes_a_config_that_train_accepts(tmp_path):
 
 
 def test_tune_refuses_leaderboard_seeds_and_bad_spaces(tmp_path, capsys):
-    cfg = tmp_path / "TorqueRipple-v0.toml"
+    cfg = tmp_path / "TorqueRipple-v1.toml"
     cfg.write_text(TINY_CONFIG.replace("seeds = [7]", "seeds = [10000]") + TUNE_SECTION)
     assert main(["tune", "--config", str(cfg), "--trials", "1", "--out", str(tmp_path)]) == 2
     assert "reaching the leaderboard's (20000 and up)" in capsys.readouterr().err
@@ -195,7 +195,7 @@ def test_tune_refuses_leaderboard_seeds_and_bad_spaces(tmp_path, capsys):
 
 
 def test_serial_path_does_not_import_ray(tmp_path):
-    cfg = tmp_path / "TorqueRipple-v0.toml"
+    cfg = tmp_path / "TorqueRipple-v1.toml"
     cfg.write_text(TINY_CONFIG)
     code = f"""
 import sys

@@ -262,7 +262,7 @@ def test_registry_spec_records_name_spec_hash_kind(user_dir):
     assert registry.user_policy("mypkg.pctrl:PRipple").name == "PRipple"
     shipped = {s.name: s for s in registry.policies()}
     assert all(len(s.hash) == 64 for n, s in shipped.items() if n != "none")
-    assert "ieds_gym/TorqueRipple-v0" in shipped["ppo_torque_ripple"].trained_on
+    assert "ieds_gym/TorqueRipple-v1" in shipped["ppo_torque_ripple"].trained_on
 
 
 # ------------------------------------------------------- evaluate, as the README types it --

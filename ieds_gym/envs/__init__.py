@@ -1,6 +1,6 @@
 """Gymnasium environments of the integrated electric drive: the single env and its batch.
 
-``IEDSEnv`` is registered as ``ieds_gym/TorqueRipple-v0`` and ``ieds_gym/BearingForce-v0``;
+``IEDSEnv`` is registered as ``ieds_gym/TorqueRipple-v1`` and ``ieds_gym/BearingForce-v1``;
 ``IEDSVectorEnv`` is their ``vector_entry_point`` (``gymnasium.make_vec``). Both are built from
 the same parts: the arguments (:mod:`~ieds_gym.envs.config`), the lane set-up and pre-roll
 (:mod:`~ieds_gym.envs.lanes`), the kernel (:mod:`~ieds_gym.envs._kernels`) and the rendering

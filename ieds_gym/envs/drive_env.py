@@ -65,8 +65,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     6th- and 12th-order torque ripple, its phase asymmetry a 1st-order one. The agent is the
     harmonic current controller of the paper's Fig. 19: each step it adds a compensation
     voltage to the d and q current-loop outputs, and it is rewarded for a smooth
-    electromagnetic torque (`ieds_gym/TorqueRipple-v0`) or for smooth dynamic bearing forces
-    (`ieds_gym/BearingForce-v0`). Zero action is the plain drive.
+    electromagnetic torque (`ieds_gym/TorqueRipple-v1`) or for smooth dynamic bearing forces
+    (`ieds_gym/BearingForce-v1`). Zero action is the plain drive.
 
     Time steps: dt = 10 µs (integration), T_s = 100 µs (control period, `metadata
     ["control_period"]`), one agent step = `action_period` x T_s (`metadata["agent_period"]`).
@@ -236,7 +236,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     ```python
     import gymnasium as gym
     import ieds_gym
-    env = gym.make("ieds_gym/TorqueRipple-v0", scenario="condition2", max_voltage=10.0)
+    env = gym.make("ieds_gym/TorqueRipple-v1", scenario="condition2", max_voltage=10.0)
     obs, info = env.reset(seed=0)
     ```
 
@@ -298,12 +298,16 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v0: Initial version (ieds-gym 0.1.0). Within v0, the opt-in `action_mode="harmonic"`
-      was added. The default `action_mode="dq"` is bit-identical to the initial version
-      (dynamics, defaults, observation, reward and termination of the registered ids are
-      unchanged, and a test holds every lane of the batch to the single env in both modes),
-      so results of the ids stay comparable and the ids keep -v0; a run in the harmonic mode
-      is identified by its `action_mode` argument, as by any other make argument.
+    * v1 (ieds-gym 0.2.0): the drive's dynamics changed, so results of v0 and v1 are not
+      comparable: the inverter's dead-time/device error is evaluated continuously from the
+      instantaneous phase currents (v0 held it over each PWM period), field weakening lets
+      the drive run its whole torque-speed envelope up to 4775 rpm, the coast flank has its
+      own line of action, the default integrator is the multirate scheme, Condition 2 is the
+      paper's load shock at the motor output, and `scenario="random"` draws over the
+      envelope. Observation, action and reward layouts are unchanged.
+    * v0 (ieds-gym 0.1.0): initial version. Within v0, the opt-in `action_mode="harmonic"`
+      was added (the default "dq" mode unchanged, so the ids kept -v0). `gymnasium.make`
+      of a -v0 id now raises gymnasium's `DeprecatedEnv`, naming -v1.
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 10,

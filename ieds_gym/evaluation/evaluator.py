@@ -72,7 +72,7 @@ class PolicySpec:
 
 
 def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
-              env_id: str = "ieds_gym/TorqueRipple-v0") -> Rollout:
+              env_id: str = "ieds_gym/TorqueRipple-v1") -> Rollout:
     """Run ``spec`` on ``entry`` for every seed (one lane each): :func:`rollout` with the
     entry's env arguments and the policy's own.
     """
@@ -114,7 +114,7 @@ def lane_metrics(rec: np.ndarray, entry: SuiteEntry) -> dict[str, float]:
 
 
 def evaluate_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
-                   env_id: str = "ieds_gym/TorqueRipple-v0",
+                   env_id: str = "ieds_gym/TorqueRipple-v1",
                    traces: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
                    trace_name: str | None = None) -> list[dict[str, Any]]:
     """Per-seed metric dicts of ``spec`` on ``entry`` (a diverged lane has ``diverged``, its

@@ -19,7 +19,7 @@ from .html import write_page
 from .stats import iqm_ci, mean_ci
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 
-ENV_ID = "ieds_gym/TorqueRipple-v0"
+ENV_ID = "ieds_gym/TorqueRipple-v1"
 
 
 #: What one (policy, entry) cell returns: per-seed metric rows and the first lane's
