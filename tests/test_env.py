@@ -66,6 +66,7 @@ def test_registered(env_id):
     assert env.unwrapped.metadata["dt"] == 10e-6
 
 
+@pytest.mark.filterwarnings("ignore:.*is out of date:DeprecationWarning")
 @pytest.mark.parametrize("env_id", IDS)
 def test_v0_ids_are_deprecated_in_favour_of_v1(env_id):
     # the dynamics changed at v1 (Version History): the old id must not silently give v1
