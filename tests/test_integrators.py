@@ -32,9 +32,9 @@ from ieds_gym.physics.motor import (
 from ieds_gym.physics.params import ParameterError, paper_preset
 from ieds_gym.physics.simulator import Simulator
 
-# 4500 rpm at 10 N·m needs more than the paper drive's 115 V without field weakening: the
-# accuracy checks there run with a 140 V DC bus (the inverter error grows with it).
-POINTS = {1000: {}, 3000: {}, 4500: {"inverter.U_dc": 140.0}}
+# the paper drive (115 V DC bus) at every speed: at 4500 rpm and 10 N·m it runs in field
+# weakening (i_d < 0, checked in test_4500_rpm_runs_in_field_weakening)
+POINTS: dict[int, dict[str, float]] = {1000: {}, 3000: {}, 4500: {}}
 
 
 def _records(rpm: float, dt: float, integrator: str, duration: float, torque: float = 10.0):
@@ -133,12 +133,13 @@ def test_smooth_sign_is_tanh_bit_for_bit():
     assert np.array_equal(out[:, 0], out[:, 1])
 
 
-def _oracle_lines(rpm: float, duration: float, held: bool) -> dict[str, float]:
+def _oracle_lines(rpm: float, duration: float, held: bool,
+                  torque: float = 10.0) -> dict[str, float]:
     """Te lines from solve_ivp (DOP853, rtol 1e-9) between the control instants of the same
     discrete controller. ``held``: the v0 model, the inverter error of the period-start currents
     held over the period (emulated with an ideal inverter plus that error in the command)."""
-    sim = Simulator(paper_preset().with_overrides(POINTS[rpm]))
-    sim.reset(rpm, 10.0, theta_m=0.3)
+    sim = Simulator(paper_preset().with_overrides(POINTS.get(rpm, {})))
+    sim.reset(rpm, torque, theta_m=0.3)
     p, x, c, ext = sim.p, sim.x.copy(), sim.c.copy(), sim.base_ext
     p_ideal = p.copy()
     p_ideal[[L.P_DU, L.P_DCA, L.P_DCB, L.P_DCC]] = 0.0
@@ -175,25 +176,42 @@ def _oracle_lines(rpm: float, duration: float, held: bool) -> dict[str, float]:
 
 
 # four electrical periods at each speed
-DURATION = {1000: 0.06, 3000: 0.02, 4500: 0.0134}
+DURATION = {1000: 0.06, 3000: 0.02, 4500: 0.0134, 4775: 0.0126}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("rpm", [1000, 3000, 4500])
-def test_continuous_inverter_error_lines_match_solve_ivp(rpm):
+@pytest.mark.parametrize(("rpm", "torque"), [(1000, 10.0), (3000, 10.0), (4500, 10.0),
+                                             (4775, 30.0)])
+def test_continuous_inverter_error_lines_match_solve_ivp(rpm, torque):
     """Te lines f_s / 6 f_s / 12 f_s of the simulator (multirate default) within 2 % of a
-    solve_ivp integration of the same equations with the continuous inverter error.
+    solve_ivp integration of the same equations with the continuous inverter error; 4500 rpm
+    runs in mild and the rated point 4775 rpm / 30 N·m in deep field weakening.
     Measured (docs/MODEL.md §9.2): within 0.1 %; the held error of v0 is off by up to 15 %."""
-    ref = _oracle_lines(rpm, DURATION[rpm], held=False)
-    sim = Simulator(paper_preset().with_overrides(POINTS[rpm]))
-    sim.reset(rpm, 10.0, theta_m=0.3)
+    ref = _oracle_lines(rpm, DURATION[rpm], held=False, torque=torque)
+    sim = Simulator(paper_preset().with_overrides(POINTS.get(rpm, {})))
+    sim.reset(rpm, torque, theta_m=0.3)
     rec = sim.run(int(round(DURATION[rpm] / 1e-4))).records
     v = L.RECORD.view(rec)
     fs = rpm * 4 / 60
     sl = metrics.whole_period_window(v["t"], fs, t_start=0.0)
     for name, k in (("f_s", 1), ("6f_s", 6), ("12f_s", 12)):
         got = metrics.line_amplitude(v["t"][sl], v["Te"][sl], k * fs)
+        print(f"{rpm} rpm {torque} N·m {name}: {got:.5f} vs {ref[name]:.5f} "
+              f"({100 * (got / ref[name] - 1):+.4f} %)")
         assert got == pytest.approx(ref[name], rel=0.02), (name, got / ref[name] - 1)
+
+
+def test_4500_rpm_runs_in_field_weakening():
+    """The 4500 rpm checks above exercise the field-weakening controller: the d reference is
+    well below zero there (i_d = 0 below the voltage limit, as at 1000 rpm)."""
+    for rpm, in_fw in ((1000, False), (4500, True)):
+        sim = Simulator(paper_preset().with_overrides(POINTS[rpm]))
+        sim.reset(rpm, 10.0, theta_m=0.3)
+        i_d_ref = L.RECORD.view(sim.run(50).records)["i_d_ref"]
+        if in_fw:
+            assert np.all(i_d_ref < -10.0), i_d_ref.max()  # measured -12 A
+        else:
+            assert np.all(i_d_ref == 0.0)
 
 
 @pytest.mark.slow
