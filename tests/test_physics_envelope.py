@@ -23,7 +23,7 @@ from ieds_gym.physics.simulator import (
     max_torque_at_speed,
     steady_operating_point,
 )
-from ieds_gym.tasks.scenarios import condition1, condition2
+from ieds_gym.tasks.scenarios import condition1, condition2, operating_point
 
 
 def _torque(P, i_d, i_q):
@@ -123,7 +123,8 @@ def test_rated_point_runs_in_field_weakening():
 # ------------------------------------------------------------------- Condition 2 --------
 def test_condition2_motor_torque_follows_the_shock_at_near_constant_speed():
     """Te follows 10 -> 30 N·m: its one-electrical-period mean within 5 % of 30 N·m over the
-    last 80 % of the shock (instantaneous, with the ripple, within 7 %); the speed moves by
+    last 80 % of the shock (instantaneous, with the ripple, within 7 % and within half a point
+    of the steady ripple at 30 N·m); the speed moves by
     less than 1 %; before the shock the run is Condition 1 bit for bit."""
     res = run_scenario(condition2(duration=0.7))
     sig = res.signals
@@ -134,6 +135,11 @@ def test_condition2_motor_torque_follows_the_shock_at_near_constant_speed():
     assert np.abs(mean[centres] - 30.0).max() < 0.05 * 30.0
     last = (t >= 0.52) & (t < 0.6)
     assert np.abs(te[last] - 30.0).max() < 0.07 * 30.0
+    # instantaneous Te is the drive's own ripple at 30 N·m (measured 5.2 % under the shock,
+    # 5.1 % in steady state at 1000 rpm / 30 N·m): the shock adds at most half a point to it
+    steady = run_scenario(operating_point(1000.0, 30.0, duration=0.5)).signals
+    ripple = np.abs(steady["Te"][steady["t"] >= 0.3] - 30.0).max()
+    assert np.abs(te[last] - 30.0).max() < ripple + 0.005 * 30.0
     assert np.abs(sig["speed_rpm"][t >= 0.5] - 1000.0).max() < 10.0
     ref = run_scenario(condition1(duration=0.5)).signals
     assert np.array_equal(sig["Te"][t < 0.5], ref["Te"])
