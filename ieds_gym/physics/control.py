@@ -169,6 +169,19 @@ def current_references(t_ref: float, w_e: float, p):
     return i_d, i_q, ok
 
 
+@njit(cache=True, inline="always")
+def _store_sample(c, p, id_m: float, iq_m: float, id_ref: float, iq_ref: float, th_e: float,
+                  w_m: float) -> None:
+    """Write the sampled signals and the references into ``c`` (what the observation reads)."""
+    c[L.C_ID_M] = id_m
+    c[L.C_IQ_M] = iq_m
+    c[L.C_ID_REF] = id_ref
+    c[L.C_IQ_REF] = iq_ref
+    c[L.C_TH_E] = th_e
+    c[L.C_W_M] = w_m
+    c[L.C_TE_EST] = torque(id_m, iq_m, p)
+
+
 @njit(cache=True)
 def sample_into(x, c, p) -> None:
     """Write what the controller measures at state x into ``c``, without updating integrators.
@@ -181,13 +194,7 @@ def sample_into(x, c, p) -> None:
     th_e, w_m, s, co, ia, ib, ic, id_m, iq_m = _measure(x, p)
     _, t_ref = _speed_pi(c, p, w_m)
     id_ref, iq_ref, _ = current_references(t_ref, p[L.P_POLE_PAIRS] * w_m, p)
-    c[L.C_ID_M] = id_m
-    c[L.C_IQ_M] = iq_m
-    c[L.C_ID_REF] = id_ref
-    c[L.C_IQ_REF] = iq_ref
-    c[L.C_TH_E] = th_e
-    c[L.C_W_M] = w_m
-    c[L.C_TE_EST] = torque(id_m, iq_m, p)
+    _store_sample(c, p, id_m, iq_m, id_ref, iq_ref, th_e, w_m)
 
 
 @njit(cache=True)
@@ -234,14 +241,8 @@ def control_update(x, c, p, comp_d: float, comp_q: float) -> None:
     # new command, rotated ahead by the delay compensation angle
     th_c = th_e + p[L.P_DELAY_COMP] * w_e * ts
     c[L.C_CMD_A], c[L.C_CMD_B] = inv_park(vd, vq, math.sin(th_c), math.cos(th_c))
-    c[L.C_ID_M] = id_m
-    c[L.C_IQ_M] = iq_m
-    c[L.C_ID_REF] = id_ref
-    c[L.C_IQ_REF] = iq_ref
-    c[L.C_TH_E] = th_e
-    c[L.C_W_M] = w_m
+    _store_sample(c, p, id_m, iq_m, id_ref, iq_ref, th_e, w_m)
     c[L.C_VD] = vd
     c[L.C_VQ] = vq
     c[L.C_COMP_D] = comp_d
     c[L.C_COMP_Q] = comp_q
-    c[L.C_TE_EST] = torque(id_m, iq_m, p)

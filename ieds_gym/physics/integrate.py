@@ -195,7 +195,10 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
             i_ds = i_d + he * (c1 * k1d + c23 * (k2d + k3d) + c4 * k4d)
             i_qs = i_q + he * (c1 * k1q + c23 * (k2q + k3q) + c4 * k4q)
             # velocity Verlet (kick-drift-kick); the damping at the new positions reads the
-            # predicted velocity v_half + h/2 a_old
+            # predicted velocity v_half + h/2 a_old. The torsional and planar blocks are
+            # written out: one inlined helper over (position, velocity, count) gave the same
+            # bits but cost 7 % of the period (CPU time, 2026-12-19), the counts no longer
+            # being compile-time constants.
             for j in range(8):
                 a = dx[L.X_OM0 + j]
                 v = x[L.X_OM0 + j] + 0.5 * h * a
