@@ -8,14 +8,13 @@ same time grid. Windows:
 * steady scenarios (Condition 1, sensor offset, operating points): from
   :func:`ieds_gym.analysis.simulate.metrics_start` (pre-roll + controller convergence) to the
   end, whole electrical periods, plain p-p and AC RMS (what the paper's 2.37 -> 1.30 N·m means);
-* a scenario with a load step (Condition 2): the *shock window* :data:`SHOCK_WINDOW` (0.5-0.8 s:
-  the 0.1 s shock and 0.2 s after its release, the leaderboard's ``condition2`` window). There
-  the torque and forces change by tens of N·m and N on purpose (the speed loop and the 8.5 and
-  29 Hz drivetrain modes), so the ripple is the harmonic part of the signals
-  (:func:`ieds_gym.analysis.metrics.harmonic_part`, the leaderboard's high-pass); its p-p and
-  AC RMS are reported. The current overshoot: the peak of ``i_q`` above its mean over the last
-  half of the shock (the speed loop's doing, mostly), and the peaks of the harmonic parts of
-  ``i_d`` and ``i_q`` (what a harmonic current controller acts on);
+* a scenario with a load step (Condition 2): the *shock window*, the last 80 % of the (first)
+  load step (:func:`shock_window`; 0.52-0.6 s for Condition 2, the leaderboard's ``condition2``
+  window of suite v2), where the motor torque holds the shock load: plain p-p and AC RMS of the
+  ripple under the load, as the leaderboard measures it. The current overshoot: the peak of
+  ``i_q`` above its mean over the last half of the shock, and the peaks of the harmonic parts
+  of ``i_d`` and ``i_q`` (:func:`ieds_gym.analysis.metrics.harmonic_part`, what a harmonic
+  current controller acts on);
 * RMSE (the paper's "RMSE after adopting HCC", read as the RMS difference between the signals
   with and without HCC, the paper's Tables 10-12): from
   :func:`ieds_gym.analysis.simulate.metrics_start` to the end, for every scenario.
@@ -34,11 +33,11 @@ from ieds_gym.analysis import metrics
 from ieds_gym.analysis.simulate import SimulationResult, metrics_start
 from ieds_gym.tasks.scenarios import Scenario
 
-__all__ = ["PAPER_RMSE", "RMSE_KEYS", "SHOCK_WINDOW", "figure_window", "pair_figures",
+__all__ = ["PAPER_RMSE", "RMSE_KEYS", "figure_window", "pair_figures", "shock_window",
            "rmse_figures", "run_figures"]
 
-#: Shock window of Condition 2, s (shock 0.5-0.6 s).
-SHOCK_WINDOW = (0.5, 0.8)
+#: Share of a load step at its start left out of the shock window (the torque's rise).
+SHOCK_SETTLE_SHARE = 0.2
 
 #: RMSE quantities (signal key, label, unit).
 RMSE_KEYS: tuple[tuple[str, str, str], ...] = (
@@ -65,10 +64,17 @@ def _signal(r: SimulationResult, key: str) -> np.ndarray:
     return r.signals[key]
 
 
+def shock_window(scenario: Scenario) -> metrics.Window:
+    """The last 80 % of the scenario's first load step, in scenario time (no high-pass)."""
+    st = scenario.load_steps[0]
+    return metrics.Window(st.t_start + SHOCK_SETTLE_SHARE * st.duration,
+                          st.t_start + st.duration)
+
+
 def figure_window(scenario: Scenario) -> metrics.Window:
     """The window of a run's figures (see the module docstring)."""
     if scenario.load_steps:
-        return metrics.Window(*SHOCK_WINDOW, highpass=True)
+        return shock_window(scenario)
     return metrics.Window(metrics_start(scenario))
 
 
@@ -86,7 +92,11 @@ def run_figures(r: SimulationResult) -> dict[str, Any]:
         "bearing_z_ac_rms": [s["F_bearing"][f"shaft{j}_z"]["ac_rms"] for j in (1, 2, 3)],
         "i_d_pp": s["i_d_pp"], "i_q_pp": s["i_q_pp"]}
     if sc.load_steps:
-        out.update({k: s[k] for k in ("i_q_peak", "i_q_overshoot", "i_d_peak",
+        # the current figures of the shock: raw peaks, and the harmonic parts' peaks (the
+        # same window with the high-pass)
+        w = figure_window(sc)
+        h = metrics.summarise(r.records, sc, metrics.Window(w.start, w.end, highpass=True))
+        out.update({k: h[k] for k in ("i_q_peak", "i_q_overshoot", "i_d_peak",
                                       "i_d_harmonic_peak", "i_q_harmonic_peak",
                                       "speed_dip_rpm")})
     return out

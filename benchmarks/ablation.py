@@ -70,8 +70,8 @@ def markdown(results: dict[str, Any]) -> str:
             head += ["i_q peak / overshoot [A]", "harmonic i_d / i_q peak [A]"]
         else:
             head += ["i_d / i_q p-p [A]"]
-        out.append(f"### {name}" + (" (shock window 0.5-0.8 s; Te and bearing forces: their "
-                                    "harmonic part, high-pass at f_s / 2)"
+        out.append(f"### {name}" + (" (shock window 0.52-0.6 s, the last 80 % of the shock, "
+                                    "as the leaderboard's condition2)"
                                     if shock else " (steady window from 0.5 s)"))
         out.append("")
         out.append("| " + " | ".join(head) + " |")

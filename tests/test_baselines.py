@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import ieds_gym  # noqa: F401  (registers the ids)
-from baselines.evaluate import pair_figures
+from baselines.evaluate import figure_window, pair_figures
 from baselines.gains import PAPER_FFHC_GAIN_SCALE, qpmr_ffhc_config
 from baselines.policies import CONTROLLER_NAMES, HCCPolicy, make_policy, observation_indices
 from baselines.run import nominal_params, run_with_controller, scenario_policy
@@ -225,16 +225,23 @@ def test_condition1_strong_references_beat_the_paper(figures):
         assert abs(f[name]["reduction_pct"]["Te_mean_change_pct"]) < 1.0
 
 
-def test_condition2_shock_lower_ripple_and_harmonic_current_peaks(figures):
+def test_condition2_shock_harmonic_current_peaks_fall_but_the_ffhc_adds_ripple(figures):
+    """Under the paper's shock (since -v1: the load at the motor output, the window the last
+    80 % of the shock) the paper's controller removes most of the harmonic currents and lowers
+    the f_s line, but its FFHC raises the torque ripple under the load (measured: Te p-p 3.04 ->
+    3.75 N·m, the leaderboard's -23 %); the tuned and speed-reading references lower it."""
     f = figures["condition2"]["qpmr_ffhc"]
     a, b = f["with"], f["without"]
-    assert a["Te_ac_rms"] < b["Te_ac_rms"] and a["Te_pp"] < b["Te_pp"]
-    assert a["i_d_harmonic_peak"] < b["i_d_harmonic_peak"]
+    assert a["i_d_harmonic_peak"] < 0.5 * b["i_d_harmonic_peak"]
     assert a["i_q_harmonic_peak"] < b["i_q_harmonic_peak"]
     assert a["i_d_peak"] < b["i_d_peak"]
+    assert a["lines"]["f_s"] < b["lines"]["f_s"]
+    assert a["Te_pp"] > b["Te_pp"] and a["Te_ac_rms"] > b["Te_ac_rms"]
+    assert figures["condition2"]["qpmr"]["with"]["Te_pp"] < b["Te_pp"]  # the QPMR alone helps
     for name in ("qpmr_ffhc_tuned", "speed_resonant"):
         g = figures["condition2"][name]["with"]
         assert g["Te_ac_rms"] < b["Te_ac_rms"]
+    assert figures["condition2"]["speed_resonant"]["with"]["Te_pp"] < 0.7 * b["Te_pp"]
 
 
 def test_sensor_offset_measured_current_controllers_cannot_remove_it(figures):
@@ -285,3 +292,15 @@ def test_random_operating_points_stay_stable(name):
         worse += pp_c > 1.5 * pp_0
     env.close()
     assert worse <= 1, name
+
+
+def test_condition2_figures_use_the_leaderboard_window():
+    # the ablation's (README's) Condition 2 figures and the leaderboard's condition2 cell
+    # measure the same part of the run: the last 80 % of the shock, no high-pass
+    from ieds_gym.evaluation.suite import get_entries
+
+    entry = get_entries(["condition2"])[0]
+    got, want = figure_window(condition2()), entry.window
+    assert (got.start, got.end) == pytest.approx((want.start, want.end), abs=1e-12)
+    assert got.highpass is want.highpass is False
+    assert figure_window(condition1()).start == metrics_start(condition1())
