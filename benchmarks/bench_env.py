@@ -6,6 +6,10 @@ Measures, in one run:
   raw (``env.unwrapped``), with the default multirate integrator and with ``integrator="rk4"``;
 * the batched ``IEDSVectorEnv`` for N = 1, 16, 64 (env-steps/s = N x steps/s), and its SB3
   adapter;
+* the opt-in options, raw single env and batched N = 64: ``observation="features"`` (the 18
+  demodulated error features kept in the kernel), ``action_mode="harmonic_incremental"``
+  (12 increments, held coefficients in the observation) and both together, beside the default
+  ``action_mode="harmonic"`` they compare with;
 * gym-electric-motor's ``Cont-CC-PMSM-v0`` (same 100 us step, 4-state motor model only) when
   ``gym_electric_motor`` is importable (it is not a project dependency:
   ``pip install gym-electric-motor`` to include it).
@@ -26,6 +30,7 @@ import platform
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -34,6 +39,14 @@ import ieds_gym
 from ieds_gym.envs import IEDSVectorEnv
 
 ENV_ID = "ieds_gym/TorqueRipple-v1"
+#: The opt-in options timed (raw single env and batched N = 64), after the default rows.
+OPTIONS: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("action_mode='harmonic'", {"action_mode": "harmonic"}),
+    ("observation='features'", {"observation": "features"}),
+    ("action_mode='harmonic_incremental'", {"action_mode": "harmonic_incremental"}),
+    ("features + harmonic_incremental", {"observation": "features",
+                                         "action_mode": "harmonic_incremental"}),
+)
 
 
 def _time_loop(step: Callable[[int], None], n: int, repeats: int) -> float:
@@ -51,7 +64,7 @@ def bench_single(env: gym.Env, seconds: float, repeats: int) -> float:
     """Steps/s of a single env (resetting at episode end)."""
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    pool = rng.uniform(-1.0, 1.0, (4096, 2)).astype(np.float32)
+    pool = rng.uniform(-1.0, 1.0, (4096, *env.action_space.shape)).astype(np.float32)
 
     def step(i: int) -> None:
         _, _, term, trunc, _ = env.step(pool[i & 4095])
@@ -64,12 +77,12 @@ def bench_single(env: gym.Env, seconds: float, repeats: int) -> float:
     return n / _time_loop(step, n, repeats)
 
 
-def bench_vector(num_envs: int, seconds: float, repeats: int) -> float:
+def bench_vector(num_envs: int, seconds: float, repeats: int, **env_kwargs: Any) -> float:
     """Env-steps/s of the batched env with N lanes (NEXT_STEP autoreset)."""
-    venv = IEDSVectorEnv(num_envs)
+    venv = IEDSVectorEnv(num_envs, **env_kwargs)
     venv.reset(seed=0)
     rng = np.random.default_rng(0)
-    pool = rng.uniform(-1.0, 1.0, (64, num_envs, 2))
+    pool = rng.uniform(-1.0, 1.0, (64, *venv.action_space.shape))
 
     def step(i: int) -> None:
         venv.step(pool[i & 63])
@@ -141,6 +154,10 @@ def main() -> None:
     for n in (16, 64):
         rows.append(("SB3 adapter, full info", n, bench_sb3(n, True, s, r)))
         rows.append(("SB3 adapter, minimal info", n, bench_sb3(n, False, s, r)))
+    for name, kw in OPTIONS:
+        rows.append((f"IEDSEnv raw, {name}", 1, bench_single(gym.make(ENV_ID, **kw).unwrapped,
+                                                              s, r)))
+        rows.append((f"IEDSVectorEnv, {name}", 64, bench_vector(64, s, r, **kw)))
     rows.append(("gym-electric-motor Cont-CC-PMSM-v0", 1, bench_gem(s, r)))
 
     print(f"ieds-gym {ieds_gym.__version__}, {ENV_ID}, action_period=1 (100 us per step), "
@@ -148,13 +165,14 @@ def main() -> None:
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"numba threads {__import__('numba').get_num_threads()}")
     print()
-    print(f"| {'environment':<42} | {'N':>3} | {'env-steps/s':>12} | {'us / env-step':>13} |")
-    print(f"|{'-' * 44}|{'-' * 5}|{'-' * 14}|{'-' * 15}|")
+    wd = max(42, *(len(name) for name, _, _ in rows))
+    print(f"| {'environment':<{wd}} | {'N':>3} | {'env-steps/s':>12} | {'us / env-step':>13} |")
+    print(f"|{'-' * (wd + 2)}|{'-' * 5}|{'-' * 14}|{'-' * 15}|")
     for name, n, v in rows:
         if v is None:
-            print(f"| {name:<42} | {n:>3} | {'not installed':>12} | {'':>13} |")
+            print(f"| {name:<{wd}} | {n:>3} | {'not installed':>12} | {'':>13} |")
         else:
-            print(f"| {name:<42} | {n:>3} | {v:>12,.0f} | {1e6 / v:>13.2f} |")
+            print(f"| {name:<{wd}} | {n:>3} | {v:>12,.0f} | {1e6 / v:>13.2f} |")
     print()
     print("targets: single env >= 20,000 steps/s; batched >= 100,000 env-steps/s")
 

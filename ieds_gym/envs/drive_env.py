@@ -137,11 +137,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Observation Space
 
-    `Box(float32)` of shape `(14,)`, what a drive controller can measure; no hidden simulator
-    state. Element i is the physical value divided by its public scale `tasks.OBS_SCALES[i]`
-    (`tasks.decode_observation` turns an observation back into A, rad/s and N·m). Scaled
-    physical values are clipped to +-10 (`tasks.OBS_BOUND`), which normal operation never
-    reaches (1000 A, 5000 rad/s, 300 N·m).
+    `Box(float32)` of shape `(14,)` by default, what a drive controller can measure; no hidden
+    simulator state. Element i is the physical value divided by its public scale
+    `tasks.OBS_SCALES[i]` (`tasks.decode_observation` turns an observation back into A, rad/s
+    and N·m). Scaled physical values are clipped to +-10 (`tasks.OBS_BOUND`), which normal
+    operation never reaches (1000 A, 5000 rad/s, 300 N·m).
 
     | Num | Observation   | Unit  | Scale | Min | Max | Meaning                           |
     |-----|---------------|-------|-------|-----|-----|-----------------------------------|
@@ -186,8 +186,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     products over circular buffers (one add and one subtract per period, re-summed once per
     window), so the cost does not grow with W; `tasks.demodulate` is the numpy twin. The
     scales (`tasks.CURRENT_ERROR_FEATURE_SCALES`, `SPEED_ERROR_FEATURE_SCALES`) put the plain
-    drive's features at about 0.1-1 from 300 to 4775 rpm. A current-sensor offset shows in the
-    speed-error order-1 features, not in the measured current errors (docs/MODEL.md §3).
+    drive's features at about 0.1-1 from 300 to 4775 rpm. A current-sensor offset shows mainly
+    in the speed-error order-1 features: the current loop regulates the measured current, so
+    its errors keep only the loop's tracking residual while the true current and the speed
+    carry the offset's ripple (docs/MODEL.md §3; a 5 A phase-A offset alone: speed 0.98,
+    d current 0.34, q current 0.05, scaled order-1 amplitudes).
 
     | Num | Feature      | Unit  | Scale | Min | Max |
     |-----|--------------|-------|-------|-----|-----|
@@ -210,9 +213,9 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     | 30  | w_err_cos12  | rad/s | 0.001 | -10 | 10  |
     | 31  | w_err_sin12  | rad/s | 0.001 | -10 | 10  |
 
-    `action_mode="harmonic_incremental"`: the 12 held coefficients follow (after the features
-    when both options are on: element 14 + offset, or 32 + offset), in units of
-    `max_voltage`, after this step's increment; 0 at reset.
+    `action_mode="harmonic_incremental"`: the 12 held coefficients follow, after the features
+    when both options are on (element 14 + offset, or 32 + offset with the features: shape
+    `(26,)` or `(44,)`), in units of `max_voltage`, after this step's increment; 0 at reset.
 
     | Offset | Held coefficient | Unit | Scale | Min | Max |
     |--------|------------------|------|-------|-----|-----|

@@ -177,10 +177,13 @@ def rollout(policy: Any, env_kwargs: Mapping[str, Any] | None, seeds: Sequence[i
     """Run ``policy`` closed loop, one lane per seed, for one episode; return the records.
 
     Args:
-        policy: an object with the batched SB3 ``predict``; it sees (n_lanes, 14) float32
-            observations and returns (n_lanes, n_action) actions in [-1, 1].
+        policy: an object with the batched SB3 ``predict``; it sees (n_lanes, n_obs) float32
+            observations (n_obs = 14 by default; ``observation="features"`` and
+            ``action_mode="harmonic_incremental"`` append elements,
+            ``tasks.observation_layout``) and returns (n_lanes, n_action) actions in [-1, 1].
         env_kwargs: arguments of :class:`~ieds_gym.envs.IEDSEnv` (scenario, episode_duration,
-            action_period, action_mode, max_voltage, domain_randomization, dt, ...);
+            action_period, action_mode, observation, max_voltage, domain_randomization, dt,
+            ...);
             ``record_periods`` is always on.
         seeds: one reset seed per lane (what the lane's randomisation draws).
         n_steps: agent steps to run (default: the episode, ``episode_duration``).
