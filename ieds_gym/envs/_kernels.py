@@ -189,7 +189,8 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     bfw = k[K_BFW:K_BFW + 9]
     dev = s[S_DEV:S_DEV + 9]
     # observation="features": running sums of the feature products over the same window as
-    # the moving means (the rows N_CH.. of buf), O(N_FEATURES) per period
+    # the moving means (the rows N_CH.. of buf), O(N_FEATURES) per period. Written out here
+    # by hand because they are updated every control period, inside the period loop.
     at_feat = int(k[K_FEATURES])
     feats = at_feat >= 0
     fsum = s[S_FSUM:S_FSUM + N_FEATURES]
