@@ -22,7 +22,8 @@ from ieds_gym.physics.simulator import RPM
 from ieds_gym.tasks.scenarios import LoadStepRandomization, condition1, operating_point
 
 from .test_env import _doc_table
-from .test_vector_env import Lockstep, assert_info_equal, lane_info
+from .test_vector_env import test_lanes_equal_single_env_next_step as lanes_equal_next_step
+from .test_vector_env import test_lanes_equal_single_env_same_step as lanes_equal_same_step
 
 IDS = list(ieds_gym.ENV_IDS)
 F0 = T.N_OBS  # index of the first feature
@@ -312,52 +313,15 @@ def test_env_checkers_on_every_option(kw):
          increment_scale=0.3, episode_duration=0.002),
 ])
 def test_lanes_equal_single_env(kw):
-    n, seed = 3, 17
-    venv = IEDSVectorEnv(n, **kw)
-    ref = Lockstep(n, **kw)
-    obs, infos = venv.reset(seed=seed)
-    assert venv.single_observation_space.shape == ref.envs[0].observation_space.shape
-    for i, (o, info) in enumerate(ref.reset([seed + i for i in range(n)])):
-        np.testing.assert_array_equal(obs[i], o)
-        assert_info_equal(lane_info(infos, i), info)
-    rng = np.random.default_rng(0)
-    n_act = venv.single_action_space.shape[0]
-    n_done = 0
-    for _ in range(50):
-        acts = rng.uniform(-1.3, 1.3, (n, n_act)).astype(np.float32)
-        obs, rew, term, trunc, infos = venv.step(acts)
-        for i in range(n):
-            o, r, te, tr, info = ref.step(i, acts[i])
-            np.testing.assert_array_equal(obs[i], o)
-            assert rew[i] == r and term[i] == te and trunc[i] == tr
-            assert_info_equal(lane_info(infos, i), info)
-        n_done += int(trunc.sum())
-    assert n_done >= 2 * n
+    venv, env = IEDSVectorEnv(2, **kw), IEDSEnv(**kw)
+    assert venv.single_observation_space == env.observation_space
+    assert venv.observation_space.shape == (2, *env.observation_space.shape)
+    lanes_equal_next_step(kw)  # 3 lanes against 3 single envs, 60 steps, autoresets
 
 
 def test_lanes_equal_single_env_same_step_with_load_steps():
-    kw = dict(observation="features", action_mode="harmonic_incremental", action_period=5,
-              load_steps=ALWAYS, episode_duration=0.002)
-    venv = IEDSVectorEnv(2, autoreset_mode="SameStep", **kw)
-    singles = [IEDSEnv(**kw) for _ in range(2)]
-    venv.reset(seed=[5, 9])
-    singles[0].reset(seed=5)
-    singles[1].reset(seed=9)
-    rng = np.random.default_rng(1)
-    finals = 0
-    for _ in range(9):
-        acts = rng.uniform(-1, 1, (2, 12))
-        obs, rew, term, trunc, infos = venv.step(acts)
-        for i, env in enumerate(singles):
-            o, r, te, tr, info = env.step(acts[i])
-            assert rew[i] == r
-            if te or tr:
-                finals += 1
-                np.testing.assert_array_equal(infos["final_obs"][i], o)
-                o, info = env.reset()
-                assert_info_equal(lane_info(infos, i), info)  # the reset info: load_step
-            np.testing.assert_array_equal(obs[i], o)
-    assert finals == 4
+    lanes_equal_same_step(dict(observation="features", action_mode="harmonic_incremental",
+                               action_period=5, load_steps=ALWAYS, episode_duration=0.002))
 
 
 def test_same_seed_same_trajectory_with_the_options():

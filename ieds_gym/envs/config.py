@@ -14,7 +14,7 @@ import inspect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -64,6 +64,8 @@ class EnvArgs:
     integrator: str = "multirate"
 
 
+_R = TypeVar("_R", Randomization, LoadStepRandomization)
+
 #: The argument names, in order.
 ENV_ARGS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(EnvArgs))
 DEFAULTS = EnvArgs()
@@ -86,6 +88,18 @@ def unexpected_argument(owner: str, kwargs: Mapping[str, Any],
     also = f" (and {unknown[1:]})" if len(unknown) > 1 else ""
     return TypeError(f"{owner}.__init__() got an unexpected keyword argument {unknown[0]!r}"
                      f"{also}; allowed: {list(allowed)}")
+
+
+def _ranges(name: str, value: Any, cls: type[_R]) -> _R | None:
+    """A bool-or-ranges argument: True -> ``cls()`` (its default ranges), False -> None."""
+    if value is True:
+        return cls()
+    if value is False:
+        return None
+    if isinstance(value, cls):
+        return value
+    raise ValueError(f"{name} = {value!r}: allowed: True, False or a "
+                     f"{cls.__module__}.{cls.__qualname__}")
 
 
 def max_episode_steps(episode_duration: float = DEFAULTS.episode_duration,
@@ -288,26 +302,10 @@ class EnvConfig:
                 weights[term] = float(wt)
         T.bearing_channel_weights(bearing_directions)  # validates
         # randomisation
-        if domain_randomization is True:
-            rnd: Randomization | None = Randomization()
-        elif domain_randomization is False:
-            rnd = None
-        elif isinstance(domain_randomization, Randomization):
-            rnd = domain_randomization
-        else:
-            raise ValueError(f"domain_randomization = {domain_randomization!r}: allowed: True, "
-                             "False or a ieds_gym.scenarios.Randomization")
+        rnd = _ranges("domain_randomization", domain_randomization, Randomization)
         if rnd is not None:  # every name must exist: one trial draw at the range midpoints
             prm.with_overrides({k: 0.5 * (lo + hi) for k, (lo, hi) in rnd.ranges.items()})
-        if load_steps is True:
-            steps: LoadStepRandomization | None = LoadStepRandomization()
-        elif load_steps is False:
-            steps = None
-        elif isinstance(load_steps, LoadStepRandomization):
-            steps = load_steps
-        else:
-            raise ValueError(f"load_steps = {load_steps!r}: allowed: True, False or a "
-                             "ieds_gym.tasks.scenarios.LoadStepRandomization")
+        steps = _ranges("load_steps", load_steps, LoadStepRandomization)
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode = {render_mode!r} is not supported; allowed: "
                              f"{[None, *RENDER_MODES]}")
