@@ -248,10 +248,10 @@ N_HARMONIC_ACTION: int = len(HARMONIC_ACTION_NAMES)  # 12
 N_ACTION: dict[str, int] = {"dq": 2, "harmonic": N_HARMONIC_ACTION,
                             "harmonic_incremental": N_HARMONIC_ACTION}
 #: Default ``increment_scale`` of "harmonic_incremental": the largest change of a held
-#: coefficient per agent step, in units of max_voltage (0.05 x 10 V = 0.5 V). A coefficient
-#: crosses its whole range [-1, 1] in 40 steps at full action, so an agent acting every 5 ms
-#: (action_period 50) can move a coefficient by 1 V in 10 ms, about the settling time of
-#: the paper's resonant controllers at 1000 rpm, and still resolve 1/20 of a step (0.025 V).
+#: coefficient per agent step, in units of max_voltage (0.05 x 10 V = 0.5 V at the default
+#: max_voltage). A coefficient crosses its whole range [-1, 1] in 40 agent steps at full
+#: action (0.2 s at action_period 50, 4 ms at action_period 1): small enough that one step
+#: is a gentle correction, large enough that an episode (0.5 s) can reach any coefficient.
 INCREMENT_SCALE: float = 0.05
 
 
