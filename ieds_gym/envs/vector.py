@@ -257,17 +257,23 @@ class IEDSVectorEnv(VectorEnv):
                     sub["_" + name] = rnd
                 infos["randomization"] = sub
                 infos["_randomization"] = rnd
-            stepped_lanes = reset & np.array([s is not None for s in self._ln.load_steps])
-            if stepped_lanes.any():
-                per_lane = [load_step_info(s) if s is not None and stepped_lanes[i] else None
-                            for i, s in enumerate(self._ln.load_steps)]
-                sub = {}
-                for name in ("t_start", "duration", "delta_torque_nm"):
-                    sub[name] = np.array([d[name] if d is not None else 0.0 for d in per_lane])
-                    sub["_" + name] = stepped_lanes
-                infos["load_step"] = sub
-                infos["_load_step"] = stepped_lanes
+            if self.config.load_steps is not None:
+                self._load_step_infos(infos, reset)
         return infos
+
+    def _load_step_infos(self, infos: dict[str, Any], reset: np.ndarray) -> None:
+        """``info["load_step"]`` of the reset lanes that drew a random load step."""
+        drew = reset & np.array([st is not None for st in self._ln.load_steps])
+        if not drew.any():
+            return
+        per_lane = [load_step_info(st) if st is not None and drew[i] else None
+                    for i, st in enumerate(self._ln.load_steps)]
+        sub: dict[str, Any] = {}
+        for name in ("t_start", "duration", "delta_torque_nm"):
+            sub[name] = np.array([d[name] if d is not None else 0.0 for d in per_lane])
+            sub["_" + name] = drew
+        infos["load_step"] = sub
+        infos["_load_step"] = drew
 
     # ------------------------------------------------------------------------- step ---
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
