@@ -324,6 +324,28 @@ def batch_step(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, 
 
 
 @njit(cache=True)
+def serial_step(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, OBS,
+                OUT) -> None:
+    """``batch_step`` without threads (the same ``lane_step`` per lane, in order)."""
+    for i in range(S.shape[0]):
+        if active[i]:
+            lane_step(S[i], K[i], WORK[i], BUF[i], SEG[i], REC[i], A[i], mode, n_periods,
+                      OBS[i], OUT[i])
+
+
+def step_lanes(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, OBS,
+               OUT) -> None:
+    """One agent step of the lanes (arguments: ``batch_step``): ``batch_step``, or for a single
+    lane ``serial_step``. A parallel region over one lane only waits for the pool's threads: on a
+    loaded 2-core machine that cost about 9 ms per call against 0.5 ms without threads (a
+    training run's one-lane evaluation env made 3000 such calls per evaluation). Results are
+    bit-identical either way.
+    """
+    kernel = serial_step if S.shape[0] == 1 else batch_step
+    kernel(S, K, WORK, BUF, SEG, REC, A, mode, n_periods, active, OBS, OUT)
+
+
+@njit(cache=True)
 def all_finite(a) -> bool:
     """True when every element of the action array is finite.
 

@@ -271,7 +271,7 @@ class Lanes:
     def _preroll(self, lanes: np.ndarray) -> None:
         active = np.zeros(self.n, bool)
         active[lanes] = True
-        K.batch_step(self.S, self.K, self.WORK, self.BUF, self.SEG, self.REC, self._zero,
+        K.step_lanes(self.S, self.K, self.WORK, self.BUF, self.SEG, self.REC, self._zero,
                      K.MODE_DQ, self.cfg.n_preroll, active, self.OBS, self.OUT)
 
     def _failure(self, i: int, what: str) -> DivergenceError:

@@ -316,7 +316,7 @@ class IEDSVectorEnv(VectorEnv):
             reset_now = self._FALSE.copy()
             active = self._TRUE.copy()
         ln = self._ln
-        K.batch_step(ln.S, ln.K, ln.WORK, ln.BUF, ln.SEG, ln.REC, a,
+        K.step_lanes(ln.S, ln.K, ln.WORK, ln.BUF, ln.SEG, ln.REC, a,
                      cfg.kernel_mode, cfg.action_period, active, self._ln.OBS, self._ln.OUT)
         out = self._ln.OUT
         status = out[:, K.Q_STATUS]
