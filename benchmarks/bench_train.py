@@ -4,7 +4,8 @@ For every shipped config (``agents/configs/*.toml``), in one run:
 
 * **env**: the batched env alone (``gymnasium.make_vec``, the config's env arguments and
   lanes, actions drawn uniformly in [-1, 1] beforehand), env-steps per wall second, best of 3
-  timed runs of ``--env-seconds`` after a warm-up;
+  timed runs of ``--env-seconds`` after a warm-up, measured before the first training and
+  after each one, the mean of those (the load on a shared machine drifts during a run);
 * **train**: PPO through :func:`agents.train.train` (the function ``ieds-gym train`` calls:
   the config's adapter and wrappers, evaluation, checkpoints, export) for ``--timesteps``
   env steps, env-steps per wall second of ``learn``; **rollout** (collecting, with the
@@ -14,6 +15,10 @@ For every shipped config (``agents/configs/*.toml``), in one run:
 * **C1 red.**: the exported policy's Condition 1 Te peak-to-peak reduction against no
   compensation (true torque, whole electrical periods of 0.5-1.5 s; :mod:`agent_eval`), the
   mean over ``--seeds`` (each seed a separate training, run one after the other).
+
+``--set SECTION.KEY=VALUE`` (repeatable; VALUE in TOML syntax) measures a variant of the
+configs instead of the shipped settings, e.g. ``--set train.n_envs=32 ppo.batch_size=1024``;
+the table's config column then names the changes.
 
 ``--against DIR`` runs the same measurements with the code checked out at DIR (its
 ``agents``, ``ieds_gym`` and its own configs, in a subprocess) and prints its rows beside
@@ -114,26 +119,56 @@ def phase_timer() -> Any:
     return PhaseTimer()
 
 
-def measure(name: str, timesteps: int, seeds: list[int], env_seconds: float) -> dict[str, Any]:
+def parse_sets(sets: list[str]) -> dict[tuple[str, str], Any]:
+    """``["ppo.n_epochs=5", ...]`` -> ``{("ppo", "n_epochs"): 5, ...}`` (values read as TOML)."""
+    import tomllib
+
+    out = {}
+    for item in sets:
+        key, sep, val = item.partition("=")
+        section, dot, k = key.strip().partition(".")
+        if not (sep and dot and section and k):
+            raise SystemExit(f"--set {item!r}: write SECTION.KEY=VALUE, e.g. ppo.n_epochs=5")
+        out[(section, k)] = tomllib.loads(f"v = {val.strip()}")["v"]
+    return out
+
+
+def variant_config(env_id: str, variant: str | None, sets: dict[tuple[str, str], Any]) -> Any:
+    """The config of (env id, variant) with ``sets`` applied (validated like a file)."""
+    import tomllib
+
+    from agents.config import config_path, load_config, parse_config
+
+    path = config_path(env_id, variant)
+    if not sets:
+        return load_config(path)
+    raw = tomllib.loads(path.read_text())
+    for (section, k), v in sets.items():
+        raw.setdefault(section, {})[k] = v
+    return parse_config(raw, source=f"{path} + --set")
+
+
+def measure(name: str, timesteps: int, seeds: list[int], env_seconds: float,
+            sets: dict[tuple[str, str], Any] | None = None) -> dict[str, Any]:
     """One config's row: env speed, train speeds, Condition 1 reductions per seed."""
     sys.path.insert(0, str(CODE_ROOT / "benchmarks"))
     import agent_eval as E
 
-    from agents.config import config_path, load_config
     from agents.policy_io import load_policy
     from agents.train import train
     from agents.wrappers import ResidualPolicy
     from baselines.policies import make_policy
 
     env_id, variant = CONFIGS[name]
-    cfg = load_config(config_path(env_id, variant))
+    cfg = variant_config(env_id, variant, sets or {})
     n = cfg.train["n_envs"]
-    wall, cpu = env_speed(cfg, n, env_seconds)
-    row: dict[str, Any] = {"config": name, "n_envs": n, "mode": cfg.env.get("action_mode"),
-                           "env": wall, "env_cpu": cpu, "seeds": {}}
+    speeds = [env_speed(cfg, n, env_seconds)]
+    label = " ".join([name, *(f"{a}.{b}={v}" for (a, b), v in (sets or {}).items())])
+    row: dict[str, Any] = {"config": label, "n_envs": n, "mode": cfg.env.get("action_mode"),
+                           "seeds": {}}
     extra = {"final_eval": False} if "final_eval" in inspect.signature(train).parameters else {}
     base = make_policy(cfg.residual["base"]) if cfg.residual["enabled"] else None
-    zero = E.evaluate(E.ZeroPolicy(2))
+    zero = E.measure_policy(E.ZeroPolicy(2))
     for seed in seeds:
         timer = phase_timer()
         with tempfile.TemporaryDirectory() as tmp:
@@ -143,13 +178,18 @@ def measure(name: str, timesteps: int, seeds: list[int], env_seconds: float) -> 
             steps = int(res.model.num_timesteps)
             pol = load_policy(res.policy_dir)
         policy = ResidualPolicy(pol, base, pol.residual_gain) if base is not None else pol
-        m = E.evaluate(policy, pol.env_id, pol.interface_kwargs)
+        m = E.measure_policy(policy, pol.interface_kwargs)
         red = float("nan") if m.get("terminated") else E.reduction(zero["Te_pp"], m["Te_pp"])
         row["seeds"][seed] = {"steps": steps, "reduction_pct": red,
                               **{k: steps / v[0] for k, v in timer.t.items()},
                               **{k + "_cpu": steps / v[1] for k, v in timer.t.items()}}
-        print(f"  {name} seed {seed}: {steps} steps, learn {timer.t['learn'][0]:.1f} s, "
-              f"C1 {red:.1f} %", file=sys.stderr, flush=True)
+        print(f"  {label} seed {seed}: {steps} steps, learn {timer.t['learn'][0]:.1f} s, "
+              f"C1 {red:.1f} %, load average {os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
+        # the env again after every training: on a shared machine the load drifts, and the
+        # ratio should compare the env and PPO under the same load
+        speeds.append(env_speed(cfg, n, env_seconds))
+    row["env"], row["env_cpu"] = (float(x) for x in np.mean(speeds, axis=0))
+    row["env_runs"] = [float(w) for w, _ in speeds]
     return row
 
 
@@ -157,7 +197,8 @@ def run_local(args: argparse.Namespace) -> list[dict[str, Any]]:
     import torch
 
     torch.set_num_threads(1)
-    return [measure(c, args.timesteps, args.seeds, args.env_seconds) for c in args.configs]
+    sets = parse_sets(args.set)
+    return [measure(c, args.timesteps, args.seeds, args.env_seconds, sets) for c in args.configs]
 
 
 def run_against(args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -167,7 +208,7 @@ def run_against(args: argparse.Namespace) -> list[dict[str, Any]]:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--code", args.against,
            "--json", out, "--timesteps", str(args.timesteps), "--env-seconds",
            str(args.env_seconds), "--configs", *args.configs, "--seeds",
-           *map(str, args.seeds)]
+           *map(str, args.seeds), *(["--set", *args.set] if args.set else [])]
     subprocess.run(cmd, check=True, cwd=args.against)
     rows = json.loads(Path(out).read_text())
     os.unlink(out)
@@ -205,6 +246,8 @@ def main() -> int:
                     help="training seeds, one training each (default: 0)")
     ap.add_argument("--env-seconds", type=float, default=1.0,
                     help="length of one timed env run (default: %(default)s)")
+    ap.add_argument("--set", nargs="+", default=[], metavar="SECTION.KEY=VALUE",
+                    help="measure a variant: override config keys (VALUE in TOML syntax)")
     ap.add_argument("--against", default=None,
                     help="another checkout whose rows are measured and printed beside these")
     ap.add_argument("--code", default=None, help=argparse.SUPPRESS)  # --against's subprocess
