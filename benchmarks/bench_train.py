@@ -181,6 +181,7 @@ def measure(name: str, timesteps: int, seeds: list[int], env_seconds: float,
         m = E.measure_policy(policy, pol.interface_kwargs)
         red = float("nan") if m.get("terminated") else E.reduction(zero["Te_pp"], m["Te_pp"])
         row["seeds"][seed] = {"steps": steps, "reduction_pct": red,
+                              "bearing_z_ac_rms": m.get("bearing_z_ac_rms"),
                               **{k: steps / v[0] for k, v in timer.t.items()},
                               **{k + "_cpu": steps / v[1] for k, v in timer.t.items()}}
         print(f"  {label} seed {seed}: {steps} steps, learn {timer.t['learn'][0]:.1f} s, "
@@ -225,8 +226,8 @@ def print_table(rows: list[dict[str, Any]], timesteps: int) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         s = list(r["seeds"].values())
-        sp = {k: float(np.mean([x[k] for x in s])) for k in s[0] if k not in ("steps",
-                                                                              "reduction_pct")}
+        sp = {k: float(np.mean([x[k] for x in s])) for k in s[0]
+              if k not in ("steps", "reduction_pct", "bearing_z_ac_rms")}
         reds = [x["reduction_pct"] for x in s]
         per = ", ".join(f"{v:.1f}" for v in reds)
         print(f"| {r['code']} | {r['config']} | {r['mode']} | {r['n_envs']} | "
