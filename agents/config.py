@@ -10,6 +10,9 @@ out-of-range values raise :class:`ConfigError`, whose message names the file, th
 value and what is allowed.
 The env arguments are also checked by the environment's own validation
 (:meth:`ieds_gym.envs.EnvConfig.from_kwargs`), so a config that loads builds an env.
+``AgentConfig.env`` stays plain data (JSON-able, recorded in manifests and exports);
+:meth:`AgentConfig.env_kwargs` gives the ``gymnasium.make`` arguments built from it (the
+``randomization`` table becomes a :class:`~ieds_gym.scenarios.Randomization`).
 
 File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
 
@@ -19,6 +22,9 @@ File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
     description = "..."
 
     [env]          # gymnasium.make arguments (reward_mode comes from the id)
+    [env.randomization]   # dotted parameter name -> [low, high]: widens or adds ranges of
+                   # the domain randomisation (needs domain_randomization = true; the other
+                   # ranges keep ieds_gym.scenarios.Randomization's defaults)
     [eval_env]     # overrides of [env] for the evaluation env
     [ppo]          # stable_baselines3.PPO arguments; net_arch, activation, log_std_init,
                    # ortho_init go to policy_kwargs; lr_schedule = "constant" | "linear"
@@ -32,6 +38,7 @@ File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
 from __future__ import annotations
 
 import hashlib
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -40,10 +47,13 @@ from typing import Any
 
 import ieds_gym
 from ieds_gym.envs import EnvConfig
+from ieds_gym.envs.config import ENV_ARGS
 from ieds_gym.physics.fields import Spec
+from ieds_gym.tasks.scenarios import Randomization
 
 __all__ = ["CONFIG_DIR", "CONFIG_VERSION", "DEFAULTS", "AgentConfig", "ConfigError",
-           "LinearSchedule", "config_path", "load_config", "parse_config"]
+           "LinearSchedule", "config_path", "load_config", "make_env_kwargs", "parse_config",
+           "randomization"]
 
 #: Folder of the shipped configs.
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -56,8 +66,15 @@ ENV_KEYS: dict[str, tuple[type, ...]] = {
     "scenario": (str,), "episode_duration": (float, int), "action_period": (int,),
     "action_mode": (str,), "max_voltage": (float, int), "reward_weights": (dict,),
     "params": (str, dict), "domain_randomization": (bool,), "bearing_directions": (str,),
-    "dt": (float, int),
+    "dt": (float, int), "observation": (str,),
 }
+#: Env arguments a config may not set (reward_mode comes from the id; the others are
+#: evaluation concerns). Every other argument of the env (``ieds_gym.envs.config.ENV_ARGS``)
+#: is accepted with any TOML type and checked by the env itself, so a new env option is
+#: usable from a config as soon as the env has it.
+ENV_KEYS_EXCLUDED = ("reward_mode", "render_mode", "record_periods")
+#: The ``[env.randomization]`` table: dotted parameter name -> [low, high].
+RANDOMIZATION_KEY = "randomization"
 
 
 class ConfigError(ValueError):
@@ -196,6 +213,12 @@ class AgentConfig:
     sha256: str = ""
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
 
+    def env_kwargs(self, evaluation: bool = False) -> dict[str, Any]:
+        """The ``gymnasium.make`` arguments of the training (or evaluation) env: ``env``
+        (``eval_env``) with its ``randomization`` table turned into the
+        :class:`~ieds_gym.scenarios.Randomization` the env takes."""
+        return make_env_kwargs(self.eval_env if evaluation else self.env)
+
     def ppo_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``stable_baselines3.PPO`` (policy_kwargs built, no torch
         import here: ``activation`` stays a name, see :func:`agents.train.build_model`)."""
@@ -234,6 +257,24 @@ class LinearSchedule:
 
 def _jsonable(d: Mapping[str, Any]) -> dict[str, Any]:
     return {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in d.items()}
+
+
+def randomization(table: Mapping[str, Any]) -> Randomization:
+    """The env's default :class:`~ieds_gym.scenarios.Randomization` with the ranges of
+    ``table`` (dotted name -> [low, high]) added or replacing the defaults."""
+    ranges = dict(Randomization().ranges)
+    ranges.update({k: (float(v[0]), float(v[1])) for k, v in table.items()})
+    return Randomization(ranges=ranges)
+
+
+def make_env_kwargs(env: Mapping[str, Any]) -> dict[str, Any]:
+    """``gymnasium.make`` arguments from a config's (or an export's) plain ``[env]`` table: a
+    ``randomization`` table becomes ``domain_randomization=Randomization(...)``."""
+    kw = dict(env)
+    table = kw.pop(RANDOMIZATION_KEY, None)
+    if table is not None and kw.get("domain_randomization", False) is not False:
+        kw["domain_randomization"] = randomization(table)
+    return kw
 
 
 def config_path(env_id: str, variant: str | None = None) -> Path:
@@ -329,10 +370,19 @@ def parse_config(raw: Mapping[str, Any], source: str = "<dict>", sha256: str = "
         sections[name] = sec
     _check_consistency(where, sections)
     env = _env_table(where, "env", raw.get("env", {}))
-    eval_env = {**env, **_env_table(where, "eval_env", raw.get("eval_env", {}))}
-    for name, kw in (("env", env), ("eval_env", eval_env)):
+    own_eval = _env_table(where, "eval_env", raw.get("eval_env", {}))
+    eval_env = {**env, **own_eval}
+    for name, kw, own in (("env", env, env), ("eval_env", eval_env, own_eval)):
+        # a table that writes [<name>.randomization] must switch the randomisation on; an
+        # [eval_env] that switches it off ignores the inherited ranges
+        if RANDOMIZATION_KEY in own and kw.get("domain_randomization") is not True:
+            raise ConfigError(f"{where}: [{name}.{RANDOMIZATION_KEY}] widens the domain "
+                              f"randomisation, but domain_randomization = "
+                              f"{kw.get('domain_randomization', False)!r}; allowed: set "
+                              f"domain_randomization = true in [{name}]")
         try:
-            EnvConfig.from_kwargs(reward_mode=ieds_gym.ENV_IDS[env_id], owner=env_id, **kw)
+            EnvConfig.from_kwargs(reward_mode=ieds_gym.ENV_IDS[env_id], owner=env_id,
+                                  **make_env_kwargs(kw))
         except (TypeError, ValueError) as e:
             raise ConfigError(f"{where}: [{name}] is refused by {env_id}: {e}") from None
     return AgentConfig(env_id=env_id, config_version=int(version), description=description,
@@ -391,19 +441,60 @@ def _check_consistency(where: str, s: dict[str, dict[str, Any]]) -> None:
                           "allowed: distinct integers")
 
 
+def _env_keys() -> dict[str, tuple[type, ...]]:
+    """Every env argument a config may set, with its TOML types (:data:`ENV_KEYS`, then the
+    env's other arguments with any type)."""
+    keys = dict(ENV_KEYS)
+    for name in ENV_ARGS:
+        if name not in keys and name not in ENV_KEYS_EXCLUDED:
+            keys[name] = (str, int, float, bool, dict, list)
+    keys[RANDOMIZATION_KEY] = (dict,)
+    return keys
+
+
 def _env_table(where: str, name: str, table: Any) -> dict[str, Any]:
     if not isinstance(table, Mapping):
         raise ConfigError(f"{where}: [{name}] must be a table; got {table!r}")
-    bad = sorted(set(table) - set(ENV_KEYS))
+    allowed = _env_keys()
+    bad = sorted(set(table) - set(allowed))
     if bad:
         raise ConfigError(f"{where}: unknown key(s) {bad} in [{name}]; allowed: "
-                          f"{sorted(ENV_KEYS)} (reward_mode comes from env_id)")
+                          f"{sorted(allowed)} (reward_mode comes from env_id)")
     out: dict[str, Any] = {}
     for key, val in table.items():
-        types = ENV_KEYS[key]
+        types = allowed[key]
         if not _type_ok(val, types):
             raise ConfigError(f"{where}: [{name}] {key} = {val!r} has the wrong type; allowed: "
                               + " or ".join(_type_name(t) for t in types))
-        out[key] = float(val) if float in types and isinstance(val, int) \
+        if key == RANDOMIZATION_KEY:
+            out[key] = _randomization_table(where, f"{name}.{key}", val)
+            continue
+        declared_float = key in ENV_KEYS and float in types  # e.g. episode_duration = 1
+        out[key] = float(val) if declared_float and isinstance(val, int) \
             and not isinstance(val, bool) else (dict(val) if isinstance(val, Mapping) else val)
+    return out
+
+
+def _randomization_table(where: str, name: str, table: Mapping[str, Any]
+                         ) -> dict[str, list[float]]:
+    """Check ``[env.randomization]``: dotted parameter names of the env's drive, each with a
+    range [low, high] of finite numbers, low <= high, both ends accepted by the parameter's
+    own validation."""
+    from ieds_gym.physics.params import ParameterError, paper_preset
+
+    base = paper_preset()
+    out: dict[str, list[float]] = {}
+    for key, rng in table.items():
+        ok = (isinstance(rng, list) and len(rng) == 2
+              and all(_type_ok(v, (float, int)) for v in rng)
+              and all(math.isfinite(v) for v in rng) and rng[0] <= rng[1])
+        if not ok:
+            raise ConfigError(f"{where}: [{name}] {key!r} = {rng!r}: allowed: a range "
+                              "[low, high] of two finite numbers with low <= high")
+        for v in rng:
+            try:
+                base.with_overrides({key: float(v)})
+            except ParameterError as e:
+                raise ConfigError(f"{where}: [{name}] {key!r} = {rng!r}: {e}") from None
+        out[key] = [float(rng[0]), float(rng[1])]
     return out

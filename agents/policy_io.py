@@ -53,6 +53,8 @@ FORMAT_VERSION = 1
 WEIGHTS_FILE = "policy.npz"
 CONFIG_FILE = "policy.json"
 ACTIVATIONS = ("tanh", "relu")
+#: The env arguments a policy's evaluation env must share with its training env.
+INTERFACE_KEYS = ("observation", "action_mode", "action_period", "max_voltage", "dt")
 
 
 class PolicyLoadError(ValueError):
@@ -237,11 +239,10 @@ class AgentPolicy:
     @property
     def interface_kwargs(self) -> dict[str, Any]:
         """The env arguments an evaluation env must share with the training env for the
-        actions to mean the same (action mode, action period, max voltage, dt); the scenario
-        and episode length are free."""
+        observations and actions to mean the same (observation, action mode, action period,
+        max voltage, dt); the scenario and episode length are free."""
         kw = self.config["env_kwargs"]
-        return {k: kw[k] for k in ("action_mode", "action_period", "max_voltage", "dt")
-                if k in kw}
+        return {k: kw[k] for k in INTERFACE_KEYS if k in kw}
 
     @property
     def residual_gain(self) -> float | None:
@@ -581,7 +582,9 @@ def export_sb3_archive(zip_path: str | Path, out_dir: str | Path, *,
                 **({k: manifest[k] for k in ("command", "seed", "n_envs", "timesteps_done",
                                              "wall_time_s", "versions") if k in manifest}
                    if manifest else {})}
-    env = gym.make(env_id, **dict(env_kwargs))
+    from .config import make_env_kwargs
+
+    env = gym.make(env_id, **make_env_kwargs(env_kwargs))
     try:
         pol.check_spaces(env.observation_space, env.action_space)
         obs = [env.reset(seed=0)[0]]

@@ -436,7 +436,7 @@ def make_training_env(cfg: AgentConfig, n_envs: int, *, evaluation: bool = False
     from .sb3_vec_env import make_sb3_vec_env
     from .wrappers import ResidualVecEnvWrapper
 
-    kw = cfg.eval_env if evaluation else cfg.env
+    kw = cfg.env_kwargs(evaluation)
     venv: Any = make_sb3_vec_env(cfg.env_id, num_envs=n_envs, full_info=False, **kw)
     if cfg.residual["enabled"]:
         venv = ResidualVecEnvWrapper(venv, base_policy or residual_base(cfg),

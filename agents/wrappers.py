@@ -41,7 +41,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 __all__ = ["DEFAULT_RESIDUAL_GAIN", "PredictPolicy", "ResidualActionWrapper",
-           "ResidualPolicy", "ResidualVecEnvWrapper", "combine_actions"]
+           "ResidualPolicy", "ResidualVecEnvWrapper", "base_observation", "combine_actions"]
 
 #: Default scale of the agent's action in the residual mode (fraction of max_voltage).
 DEFAULT_RESIDUAL_GAIN = 0.2
@@ -84,10 +84,20 @@ def _check_base(base: Any) -> None:
                         f"episode_start, deterministic) method; got {type(base).__name__}")
 
 
+def base_observation(base: Any, obs: np.ndarray) -> np.ndarray:
+    """What the base policy reads: the first ``base.n_obs`` elements of a wider observation
+    (``observation="features"`` appends its elements after the default 14, which the
+    classical controllers read), else the observation itself."""
+    n = getattr(base, "n_obs", None)
+    if isinstance(n, int) and obs.shape[-1] > n:
+        return np.ascontiguousarray(obs[..., :n])
+    return obs
+
+
 def _base_action(base: PredictPolicy, obs: np.ndarray, state: Any, episode_start: np.ndarray,
                  n_act: int) -> tuple[np.ndarray, Any]:
-    action, state = base.predict(obs, state=state, episode_start=episode_start,
-                                 deterministic=True)
+    action, state = base.predict(base_observation(base, obs), state=state,
+                                 episode_start=episode_start, deterministic=True)
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (obs.shape[0], n_act):
         raise ValueError(f"the base policy returned actions of shape {a.shape} for {obs.shape[0]} "
@@ -242,8 +252,8 @@ class ResidualPolicy:
             np.asarray(episode_start, bool).reshape(batch.shape[0])
         a_agent, s_agent = self.agent.predict(batch, state=s_agent, episode_start=start,
                                               deterministic=deterministic)
-        a_base, s_base = self.base.predict(batch, state=s_base, episode_start=start,
-                                           deterministic=True)
+        a_base, s_base = self.base.predict(base_observation(self.base, batch), state=s_base,
+                                           episode_start=start, deterministic=True)
         a_agent = np.asarray(a_agent).reshape(batch.shape[0], -1)
         a = combine_actions(np.asarray(a_base).reshape(a_agent.shape[0], -1), a_agent,
                             self.residual_gain)

@@ -189,6 +189,21 @@ def _fmt(rec: dict[str, Any] | None, digits: int = 2) -> str:
     return s
 
 
+def trained_on_label(trained_on: str | None) -> str:
+    """What a trained policy was trained on, in a word, so that specialists and generalists
+    are read apart: "Condition 1" (or another single scenario's name) or "distribution"
+    (random operating points or a randomised drive), from a PolicySpec's ``trained_on`` text
+    ("<env id>, scenario <name>[, domain randomisation], ..."); "-" for an untrained policy.
+    """
+    if not trained_on:
+        return "-"
+    parts = [p.strip() for p in trained_on.split(" (", 1)[0].split(",")]
+    scenario = next((p.split(" ", 1)[1] for p in parts if p.startswith("scenario ")), "")
+    if scenario == "random" or "domain randomisation" in parts:
+        return "distribution"
+    return {"condition1": "Condition 1", "": "not recorded"}.get(scenario, scenario)
+
+
 def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
     """The leaderboard as Markdown tables."""
     recs = {(r["policy"], r["scenario"], r["metric"]): r for r in result["records"]}
@@ -201,8 +216,8 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
              "the simulated forces, never from the reward.", "",
              "## Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC), IQM over all "
              "entries and seeds [95 % stratified bootstrap CI over (entry, seed)]", "",
-             "| rank | policy | kind | score IQM [95 % CI] | Te p-p reduction IQM [%] | "
-             "diverged |", "|---|---|---|---|---|---|"]
+             "| rank | policy | kind | trained on | score IQM [95 % CI] | Te p-p reduction IQM "
+             "[%] | diverged |", "|---|---|---|---|---|---|---|"]
     ranked = sorted(result["overall"], key=lambda o: -o.get("score_iqm", -np.inf))
     for i, o in enumerate(ranked, 1):
         sc = (f"{o['score_iqm']:.2f} [{o['score_ci95_low']:.2f}, {o['score_ci95_high']:.2f}]"
@@ -210,7 +225,8 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
         rd = (f"{o['reduction_iqm']:.1f} [{o['reduction_ci95_low']:.1f}, "
               f"{o['reduction_ci95_high']:.1f}]" if "reduction_iqm" in o else "-")
         name = o["policy"] + (" (new)" if o.get("added") else "")
-        lines.append(f"| {i} | {name} | {o['kind']} | {sc} | {rd} | {o['n_diverged']} |")
+        lines.append(f"| {i} | {name} | {o['kind']} | {trained_on_label(o.get('trained_on'))} "
+                     f"| {sc} | {rd} | {o['n_diverged']} |")
     if result.get("failed"):
         lines += ["", "## Failed cells (the policy raised or returned invalid actions; no "
                   "metrics)", "", "| policy | entry | reason |", "|---|---|---|"]

@@ -1,0 +1,272 @@
+"""Which design generalises: PPO agents trained on a distribution, compared on the suite's entries.
+
+For every design (one config each, ``agents/configs/<Name>-v1.generalist-<design>.toml``) and
+every training seed this trains exactly what ``ieds-gym train --env <id> --config <file>
+--timesteps N --seed S`` trains (``agents.train.train``, the function the CLI calls), then
+evaluates the exported policy through the project's one evaluator
+(``ieds_gym.evaluation.evaluator.evaluate_entry``, i.e. the one rollout) on the entries of the
+suite (Condition 1, Condition 2, sensor_offset, the nine held-out operating points, the
+perturbed drives) **with training-time evaluation seeds (10000 and up), never the leaderboard's
+20000+**, beside the classical references on the same seeds.
+
+Printed table: per design, the Te p-p reduction [%] against no compensation on Condition 1, the
+IQM over the held-out points (x evaluation seeds), perturbed, sensor_offset and Condition 2, the
+normalised-score IQM over all entries (0 = none, 1 = QPMR+FFHC), the mean-torque error and the
+training wall time; each the mean over the training seeds with a 95 % Student-t interval over
+them (with 3 seeds a bootstrap interval would understate the spread). For the bearing-force id
+the bearing z-force AC RMS (mean of shafts 1-3) per group replaces the torque columns.
+
+Usage (one job at a time on the 2-core machine; runs and evaluations are reused when their
+outputs exist, so an interrupted comparison continues)::
+
+    python benchmarks/compare_generalisation.py                     # all designs, 3 seeds
+    python benchmarks/compare_generalisation.py --designs plain residual_sr --timesteps 500000
+    python benchmarks/compare_generalisation.py --env ieds_gym/BearingForce-v1 --designs residual_sr
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats as sps
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from agents.config import CONFIG_DIR, load_config  # noqa: E402
+from agents.policy_io import load_policy  # noqa: E402
+from agents.train import residual_base, train  # noqa: E402
+from agents.wrappers import ResidualPolicy  # noqa: E402
+from ieds_gym.evaluation import evaluator, registry, suite  # noqa: E402
+from ieds_gym.evaluation.stats import iqm  # noqa: E402
+
+DESIGNS = ("plain", "features", "incremental", "residual_sr")
+REFERENCES = ("qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
+#: Training-time evaluation seeds (suite.TRAINING_EVAL_SEED_RANGE), disjoint from the lanes'
+#: seeds EVAL_SEED_OFFSET + seed used by the in-training evaluation of seeds 0-2.
+DEFAULT_EVAL_SEEDS = (10_100, 10_101, 10_102)
+TORQUE_COLUMNS = ("condition1", "heldout_iqm", "perturbed", "sensor_offset", "condition2",
+                  "score_iqm", "mean_torque_error_pct", "wall_s")
+BEARING_COLUMNS = ("paper", "heldout", "perturbed", "condition1_Te_pp_red", "wall_s")
+
+
+def config_file(env_id: str, design: str) -> Path:
+    return CONFIG_DIR / f"{env_id.split('/', 1)[1]}.generalist-{design}.toml"
+
+
+def check_eval_seeds(seeds: list[int]) -> None:
+    lo, hi = suite.TRAINING_EVAL_SEED_RANGE
+    bad = [s for s in seeds if not lo <= s <= hi]
+    if bad:
+        raise SystemExit(f"--eval-seeds {bad}: allowed: training-time evaluation seeds "
+                         f"{lo}-{hi} (the leaderboard's {suite.EVAL_SEEDS[0]}+ are never used "
+                         "for selection)")
+
+
+def make_spec(policy_dir: Path, name: str) -> evaluator.PolicySpec:
+    """The exported agent as the leaderboard runs it (a residual agent with its base)."""
+    pol = load_policy(policy_dir)
+    res = pol.config.get("residual")
+
+    def make() -> Any:
+        agent = load_policy(policy_dir)
+        if res:
+            return ResidualPolicy(agent, registry.get_policy(res["base"]).make(), res["gain"])
+        return agent
+
+    return evaluator.PolicySpec(name, make, pol.interface_kwargs, kind="agent")
+
+
+def evaluate(spec: evaluator.PolicySpec, entries: list[suite.SuiteEntry], seeds: list[int],
+             env_id: str) -> dict[str, list[dict[str, Any]]]:
+    return {e.name: evaluator.evaluate_entry(spec, e, seeds, env_id) for e in entries}
+
+
+def cached(path: Path, key: dict[str, Any], compute: Any) -> Any:
+    """``compute()``, stored in ``path`` with ``key``; reused while the key matches."""
+    if path.is_file():
+        doc = json.loads(path.read_text())
+        if doc.get("key") == key:
+            return doc["rows"]
+    rows = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"key": key, "rows": rows}, indent=1))
+    return rows
+
+
+def run_metrics(rows: dict[str, dict[str, list[dict[str, Any]]]], name: str,
+                entries: list[suite.SuiteEntry]) -> dict[str, float]:
+    """One policy's summary over the entries (paired metrics already added)."""
+    def vals(entry: str, metric: str) -> list[float]:
+        return evaluator.finite([r.get(metric) for r in rows[entry][name]])
+
+    def mean(entry: str, metric: str = "Te_pp_reduction_pct") -> float:
+        v = vals(entry, metric)
+        return float(np.mean(v)) if v else math.nan
+
+    held = [e.name for e in entries if e.group == "heldout"]
+    red_held = [x for e in held for x in vals(e, "Te_pp_reduction_pct")]
+    scores = [x for e in entries for x in vals(e.name, "score")]
+    terr = [abs(r["Te_mean_error"]) / max(abs(r["Te_mean"]), 1e-9) * 100.0
+            for e in entries for r in rows[e.name][name] if not r["diverged"]]
+    out = {"condition1": mean("condition1"), "perturbed": mean("perturbed"),
+           "sensor_offset": mean("sensor_offset"), "condition2": mean("condition2"),
+           "heldout_iqm": iqm(red_held) if red_held else math.nan,
+           "score_iqm": iqm(scores) if scores else math.nan,
+           "mean_torque_error_pct": float(np.max(terr)) if terr else math.nan,
+           "condition1_Te_pp_red": mean("condition1"),
+           "n_diverged": sum(r["diverged"] for e in entries for r in rows[e.name][name])}
+    for group in ("paper", "heldout", "perturbed"):
+        fb = [np.mean([r[f"Fb{j}z_ac_rms"] for j in (1, 2, 3)])
+              for e in entries if e.group == group for r in rows[e.name][name]
+              if not r["diverged"]]
+        out[group] = float(np.mean(fb)) if fb else math.nan
+    return out
+
+
+def t_interval(x: list[float]) -> tuple[float, float, float]:
+    """Mean and 95 % Student-t interval over training seeds."""
+    a = np.asarray([v for v in x if math.isfinite(v)], float)
+    if a.size == 0:
+        return math.nan, math.nan, math.nan
+    m = float(a.mean())
+    if a.size < 2:
+        return m, m, m
+    h = float(sps.t.ppf(0.975, a.size - 1) * a.std(ddof=1) / math.sqrt(a.size))
+    return m, m - h, m + h
+
+
+def fmt(m: float, lo: float, hi: float, digits: int = 1) -> str:
+    if not math.isfinite(m):
+        return "-"
+    if lo == hi:
+        return f"{m:.{digits}f}"
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="ieds_gym/TorqueRipple-v1")
+    ap.add_argument("--designs", nargs="+", default=list(DESIGNS))
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2],
+                    help="training seeds (default: 0 1 2)")
+    ap.add_argument("--timesteps", type=int, default=None,
+                    help="agent steps per run (default: each config's total_timesteps)")
+    ap.add_argument("--eval-seeds", nargs="+", type=int, default=list(DEFAULT_EVAL_SEEDS),
+                    help="training-time evaluation seeds of the suite entries "
+                         "(default: %(default)s)")
+    ap.add_argument("--quick", action="store_true", help="the quick suite's entries")
+    ap.add_argument("--out", default="runs/compare_generalisation")
+    ap.add_argument("--eval-only", action="store_true", help="evaluate existing runs only")
+    ap.add_argument("--json", default=None, help="write the table's numbers to this file")
+    args = ap.parse_args(argv)
+    check_eval_seeds(args.eval_seeds)
+    bearing = args.env.endswith("BearingForce-v1")
+    entries = suite.default_suite(quick=args.quick)
+    out = Path(args.out) / args.env.split("/", 1)[1]
+    ekey = {"seeds": args.eval_seeds, "entries": [e.name for e in entries],
+            "suite": suite.SUITE_VERSION}
+    t0 = time.perf_counter()
+    rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in entries}
+    refs = [registry.NONE] + [registry.get_policy(n) for n in REFERENCES]
+    for spec in refs:
+        got = cached(out / "references" / f"{spec.name}.json", ekey,
+                     lambda spec=spec: evaluate(spec, entries, args.eval_seeds, args.env))
+        for e in entries:
+            rows[e.name][spec.name] = got[e.name]
+    print(f"references evaluated ({time.perf_counter() - t0:.0f} s)", flush=True)
+    runs: dict[str, list[str]] = {}
+    walls: dict[str, float] = {}
+    for design in args.designs:
+        path = config_file(args.env, design)
+        if not path.is_file():
+            print(f"{design}: no config {path.name}; skipped", flush=True)
+            continue
+        cfg = load_config(path, env_id=args.env)
+        steps = args.timesteps or cfg.train["total_timesteps"]
+        for seed in args.seeds:
+            name = f"{design}_s{seed}"
+            run = out / f"{design}_seed{seed}_{steps}"
+            man = run / "manifest.json"
+            done = man.is_file() and json.loads(man.read_text()).get("status") == "finished"
+            if not done and args.eval_only:
+                print(f"{name}: not trained ({run}); skipped", flush=True)
+                continue
+            if not done:
+                t1 = time.perf_counter()
+                base = residual_base(cfg) if cfg.residual["enabled"] else None
+                cmd = (f"ieds-gym train --env {args.env} --config "
+                       f"{path.relative_to(ROOT)} --timesteps {steps} --seed {seed} --out {run}")
+                train(cfg, run, timesteps=steps, seed=seed, progress_bar=False,
+                      base_policy=base, tensorboard=False, name=name, command=cmd,
+                      final_eval=False)
+                print(f"{name}: trained {steps} steps in {time.perf_counter() - t1:.0f} s",
+                      flush=True)
+            walls[name] = float(json.loads(man.read_text())["wall_time_s"])
+            pj = json.loads((run / "policy" / "policy.json").read_text())
+            got = cached(run / "eval_generalisation.json",
+                         {**ekey, "weights": pj["weights"]["sha256"]},
+                         lambda run=run, name=name: evaluate(make_spec(run / "policy", name),
+                                                             entries, args.eval_seeds,
+                                                             args.env))
+            for e in entries:
+                rows[e.name][name] = got[e.name]
+            runs.setdefault(design, []).append(name)
+            print(f"{name}: evaluated ({time.perf_counter() - t0:.0f} s so far)", flush=True)
+    for e in entries:
+        evaluator.add_paired_metrics(rows[e.name])
+    metrics = {n: run_metrics(rows, n, entries)
+               for n in [s.name for s in refs] + [r for rs in runs.values() for r in rs]}
+    for n, w in walls.items():
+        metrics[n]["wall_s"] = w
+    cols = BEARING_COLUMNS if bearing else TORQUE_COLUMNS
+    heads = {"condition1": "Condition 1 [%]", "heldout_iqm": "held-out IQM [%]",
+             "perturbed": "perturbed [%]", "sensor_offset": "sensor_offset [%]",
+             "condition2": "Condition 2 [%]", "score_iqm": "score IQM",
+             "mean_torque_error_pct": "max mean-torque error [%]",
+             "wall_s": "training wall [s]",
+             "paper": "bearing z AC RMS, paper [N]", "heldout": "held-out [N]",
+             "condition1_Te_pp_red": "Condition 1 Te p-p [%]"}
+    if bearing:
+        heads["perturbed"] = "perturbed [N]"
+    print()
+    print(f"{args.env}, entries of suite {suite.SUITE_VERSION} with training-time evaluation "
+          f"seeds {args.eval_seeds}; per design the mean over training seeds "
+          f"{args.seeds} [95 % t interval]; Te p-p reduction vs no compensation on the same "
+          "seed")
+    print("| design | runs | " + " | ".join(heads[c] for c in cols) + " |")
+    print("|---" * (len(cols) + 2) + "|")
+    table: dict[str, Any] = {}
+    for ref in [s.name for s in refs]:
+        m = metrics[ref]
+        cells = ["-" if c == "wall_s" else fmt(m[c], m[c], m[c],
+                                               3 if c == "score_iqm" or bearing else 1)
+                 for c in cols]
+        print(f"| {ref} (classical) | - | " + " | ".join(cells) + " |")
+        table[ref] = m
+    for design, names in runs.items():
+        cells = []
+        table[design] = {"runs": {n: metrics[n] for n in names}}
+        for c in cols:
+            m, lo, hi = t_interval([metrics[n].get(c, math.nan) for n in names])
+            table[design][c] = [m, lo, hi]
+            digits = 0 if c == "wall_s" else (2 if c == "score_iqm" or bearing else 1)
+            cells.append(fmt(m, lo, hi, digits))
+        div = sum(metrics[n]["n_diverged"] for n in names)
+        print(f"| {design} | {len(names)}{f' ({div} div.)' if div else ''} | "
+              + " | ".join(cells) + " |")
+    print(f"\n{time.perf_counter() - t0:.0f} s in all; runs in {out}/")
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
