@@ -4,14 +4,19 @@ Between the physics (SI, float64, :mod:`ieds_gym.physics`) and the Gymnasium env
 (:mod:`ieds_gym.envs`). Everything here is a public constant or a pure function, so a classical
 controller, an evaluator and the environments all read one definition:
 
-* the observation layout (``OBS_*``) with the public scale of every element, and
-  :func:`decode_observation` to turn an observation back into amperes, rad/s and N·m;
+* the observation layout (``OBS_*``) with the public scale of every element, the opt-in
+  elements (``FEATURE_*``: the demodulated error features of ``observation="features"``;
+  ``COEF_OBS_NAMES``: the held coefficients of ``action_mode="harmonic_incremental"``),
+  :func:`observation_layout` (names, units, scales and bounds of the whole observation for
+  given options) and :func:`decode_observation` to turn an observation back into amperes,
+  rad/s and N·m;
 * the reward terms, each a pure ``@njit`` function of physical signals (``*_term``), their
   normalising scales and default weights;
-* the action scaling (:func:`clip_action`, :func:`action_to_voltage`) and the two action
-  modes: ``"dq"`` (the d-q compensation voltage itself) and ``"harmonic"`` (d-q voltage
+* the action scaling (:func:`clip_action`, :func:`action_to_voltage`) and the three action
+  modes: ``"dq"`` (the d-q compensation voltage itself), ``"harmonic"`` (d-q voltage
   Fourier coefficients of the electrical orders :data:`HARMONIC_ORDERS`, synthesised every
-  control period by :func:`synthesise_harmonic`; :func:`harmonic_to_voltage` in numpy).
+  control period by :func:`synthesise_harmonic`; :func:`harmonic_to_voltage` in numpy) and
+  ``"harmonic_incremental"`` (increments of those coefficients, :func:`increment_coefficients`).
 
 The numba functions are called inside the environment's per-step kernel
 (:mod:`ieds_gym.envs._kernels`) and can be called from Python with floats just as well.
@@ -19,7 +24,9 @@ The numba functions are called inside the environment's per-step kernel
 
 from __future__ import annotations
 
+import functools
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -33,14 +40,23 @@ __all__ = [
     "ACTION_MODES",
     "BEARING_DIRECTIONS",
     "BEARING_FORCE_SCALE",
+    "COEF_OBS_NAMES",
+    "CURRENT_ERROR_FEATURE_SCALES",
     "CURRENT_SCALE",
     "DEFAULT_REWARD_WEIGHTS",
     "FAILURE_WEIGHT",
+    "FEATURE_NAMES",
+    "FEATURE_SCALES",
+    "FEATURE_SIGNALS",
+    "FEATURE_UNITS",
     "HARMONIC_ACTION_NAMES",
     "HARMONIC_ORDERS",
+    "INCREMENT_SCALE",
     "N_ACTION",
+    "N_FEATURES",
     "N_HARMONIC_ACTION",
     "N_OBS",
+    "OBSERVATIONS",
     "OBS_BOUND",
     "OBS_HIGH",
     "OBS_LOW",
@@ -49,10 +65,12 @@ __all__ = [
     "OBS_UNITS",
     "REWARD_MODES",
     "REWARD_TERMS",
+    "SPEED_ERROR_FEATURE_SCALES",
     "SPEED_SCALE",
     "TERM_CAP",
     "TORQUE_RIPPLE_SCALE",
     "TORQUE_SCALE",
+    "ObservationLayout",
     "action_effort_term",
     "action_to_voltage",
     "bearing_channel_weights",
@@ -61,11 +79,16 @@ __all__ = [
     "clip_action",
     "coefficient_effort_term",
     "decode_observation",
+    "demodulate",
     "failure_term",
+    "feature_products",
     "harmonic_to_voltage",
+    "increment_coefficients",
     "moving_mean_window",
+    "observation_layout",
     "synthesise_harmonic",
     "torque_ripple_term",
+    "write_features",
 ]
 
 # ------------------------------------------------------------------------ observation ---
@@ -166,13 +189,18 @@ def build_observation(c, prev_d: float, prev_q: float, out) -> bool:
     return True
 
 
-def decode_observation(obs: npt.ArrayLike, max_voltage: float | None = None) -> dict[str, Any]:
+def decode_observation(obs: npt.ArrayLike, max_voltage: float | None = None,
+                       observation: str = "default", action_mode: str = "dq") -> dict[str, Any]:
     """Turn observations back into physical signals.
 
     Args:
-        obs: one observation (N_OBS,) or a batch (..., N_OBS).
+        obs: one observation (n,) or a batch (..., n), n = the size of
+            ``observation_layout(observation, action_mode)`` (N_OBS for the defaults).
         max_voltage: the env's ``max_voltage`` in V; when given, the previous action is also
             returned in volts (``comp_d``, ``comp_q``).
+        observation: the env's ``observation`` option (OBSERVATIONS).
+        action_mode: the env's ``action_mode`` (ACTION_MODES; only "harmonic_incremental"
+            changes the observation).
 
     Returns:
         Float64 arrays of shape ``obs.shape[:-1]`` (0-d for one observation): ``i_d_meas``,
@@ -180,16 +208,20 @@ def decode_observation(obs: npt.ArrayLike, max_voltage: float | None = None) -> 
         currents and its references), ``theta_e`` (rad in (-pi, pi], the sampled electrical
         angle), the six sin/cos entries as observed, ``omega_m`` (rad/s), ``speed_rpm``,
         ``Te_est`` (N·m, torque from the sampled currents), ``prev_action_d``/``_q`` (-1..1)
-        and, with ``max_voltage``, ``comp_d``/``comp_q`` (V).
+        and, with ``max_voltage``, ``comp_d``/``comp_q`` (V). With ``observation="features"``
+        also every FEATURE_NAMES entry (A or rad/s, unscaled; clipped values stay clipped);
+        with "harmonic_incremental" every COEF_OBS_NAMES entry (-1..1, units of max_voltage).
 
     Raises:
-        ValueError: last axis not of length N_OBS.
+        ValueError: last axis not of the layout's length, or an unknown option.
     """
+    lay = observation_layout(observation, action_mode)
     o = np.asarray(obs, dtype=np.float64)
-    if o.ndim == 0 or o.shape[-1] != N_OBS:
-        raise ValueError(f"obs must have shape (..., {N_OBS}); got {o.shape}")
-    phys = o * OBS_SCALES
-    out: dict[str, Any] = {name: phys[..., i] for i, name in enumerate(OBS_NAMES)}
+    if o.ndim == 0 or o.shape[-1] != lay.size:
+        raise ValueError(f"obs must have shape (..., {lay.size}) with observation="
+                         f"{observation!r}, action_mode={action_mode!r}; got {o.shape}")
+    phys = o * lay.scales
+    out: dict[str, Any] = {name: phys[..., i] for i, name in enumerate(lay.names)}
     out["theta_e"] = np.arctan2(o[..., O_SIN1], o[..., O_COS1])
     out["speed_rpm"] = phys[..., O_W_M] * (60.0 / (2.0 * math.pi))
     if max_voltage is not None:
@@ -201,8 +233,10 @@ def decode_observation(obs: npt.ArrayLike, max_voltage: float | None = None) -> 
 # ----------------------------------------------------------------------------- action ---
 #: Action modes (the env's ``action_mode``): "dq", the d-q compensation voltage itself, held
 #: for ``action_period`` control periods; "harmonic", d-q voltage Fourier coefficients of the
-#: orders HARMONIC_ORDERS, synthesised from the sampled electrical angle every control period.
-ACTION_MODES: tuple[str, ...] = ("dq", "harmonic")
+#: orders HARMONIC_ORDERS, synthesised from the sampled electrical angle every control period;
+#: "harmonic_incremental", increments of those coefficients (the env holds the coefficients,
+#: :func:`increment_coefficients`), so that a memoryless policy acts as an adaptive law.
+ACTION_MODES: tuple[str, ...] = ("dq", "harmonic", "harmonic_incremental")
 #: Electrical orders of the harmonic mode: the 1st (phase asymmetry, DC errors) and the 6th and
 #: 12th (dead time), the orders of the paper's harmonic current controller (Cui 2025, Sec. 2.3).
 HARMONIC_ORDERS: tuple[int, ...] = (1, 6, 12)
@@ -211,13 +245,36 @@ HARMONIC_ACTION_NAMES: tuple[str, ...] = tuple(
     f"{axis}_{trig}{h}" for axis in "dq" for h in HARMONIC_ORDERS for trig in ("cos", "sin"))
 N_HARMONIC_ACTION: int = len(HARMONIC_ACTION_NAMES)  # 12
 #: Action length per mode.
-N_ACTION: dict[str, int] = {"dq": 2, "harmonic": N_HARMONIC_ACTION}
+N_ACTION: dict[str, int] = {"dq": 2, "harmonic": N_HARMONIC_ACTION,
+                            "harmonic_incremental": N_HARMONIC_ACTION}
+#: Default ``increment_scale`` of "harmonic_incremental": the largest change of a held
+#: coefficient per agent step, in units of max_voltage (0.05 x 10 V = 0.5 V). A coefficient
+#: crosses its whole range [-1, 1] in 40 steps at full action, so an agent acting every 5 ms
+#: (action_period 50) can move a coefficient by 1 V in 10 ms, about the settling time of
+#: the paper's resonant controllers at 1000 rpm, and still resolve 1/20 of a step (0.025 V).
+INCREMENT_SCALE: float = 0.05
 
 
 @njit(cache=True)
 def clip_action(a: float) -> float:
     """One action element clipped to [-1, 1] (out-of-range actions are clipped, not refused)."""
     return min(max(a, -1.0), 1.0)
+
+
+@njit(cache=True)
+def increment_coefficients(coef, a, increment_scale: float) -> None:
+    """The "harmonic_incremental" update of the held coefficients, in place.
+
+    ``coef[i] = clip(coef[i] + increment_scale x clip(a[i], -1, 1), -1, 1)``.
+
+    Args:
+        coef: the held coefficients (N_HARMONIC_ACTION,), HARMONIC_ACTION_NAMES order, in
+            [-1, 1]; updated.
+        a: the action (N_HARMONIC_ACTION,), the increments in units of ``increment_scale``.
+        increment_scale: the largest change of a coefficient per agent step (> 0).
+    """
+    for i in range(N_HARMONIC_ACTION):
+        coef[i] = clip_action(coef[i] + increment_scale * clip_action(a[i]))
 
 
 def action_to_voltage(action: npt.ArrayLike, max_voltage: float) -> np.ndarray:
@@ -286,6 +343,189 @@ def harmonic_to_voltage(action: npt.ArrayLike, theta_e: npt.ArrayLike,
         u[..., 1] += a[6 + 2 * i] * ch + a[6 + 2 * i + 1] * sh
     vmax = float(max_voltage)
     return np.clip(u * vmax, -vmax, vmax)
+
+
+# ------------------------------------------------------- opt-in observation elements ---
+#: Observation options (the env's ``observation``): "default", the N_OBS elements above;
+#: "features", those followed by the N_FEATURES demodulated error features.
+OBSERVATIONS: tuple[str, ...] = ("default", "features")
+#: The error signals of the features: measured d and q current errors i_ref - i_meas (A, the
+#: controller's sampled currents, offsets included) and the speed error w_ref - omega_m
+#: (rad/s, sampled mechanical speed).
+FEATURE_SIGNALS: tuple[str, ...] = ("id_err", "iq_err", "w_err")
+#: Feature elements, signal-major, then the electrical order (HARMONIC_ORDERS), then (cos,
+#: sin): ``id_err_cos1`` is (2 / W) sum_k (i_d_ref - i_d_meas)_k cos(theta_k) over the last W
+#: samples (:func:`feature_products`).
+FEATURE_NAMES: tuple[str, ...] = tuple(
+    f"{sig}_{trig}{h}" for sig in FEATURE_SIGNALS for h in HARMONIC_ORDERS
+    for trig in ("cos", "sin"))
+N_FEATURES: int = len(FEATURE_NAMES)  # 18
+#: Physical unit of every feature after multiplying by its scale.
+FEATURE_UNITS: tuple[str, ...] = ("A",) * 12 + ("rad/s",) * 6
+#: Scale (A) of the current-error features of orders 1, 6, 12. Measured amplitudes (plain
+#: drive, paper preset) of orders 1 / 6 / 12: Condition 1 d 2.9 / 9.8 / 1.2 A, q 5.8 / 2.3 /
+#: 0.31 A; 4000 rpm, 15 N·m (field weakening) d 2.8 / 4.1 / 1.0 A, q 3.5 / 1.1 / 0.16 A;
+#: 300-4775 rpm over 2-30 N·m d 0.9-3.4 / 2.1-10 / 0.23-1.3 A, q 3.1-5.8 / 1.1-3.8 / 0.16-0.35
+#: A; a 5 A phase-A sensor offset on a drive without the DC error gives 3.4 A (d) / 0.5 A (q)
+#: at order 1. So the scaled features are of order 0.1-1.
+CURRENT_ERROR_FEATURE_SCALES: tuple[float, ...] = (10.0, 10.0, 1.0)
+#: Scale (rad/s) of the speed-error features of orders 1, 6, 12. Measured amplitudes of
+#: orders 1 / 6 / 12: Condition 1 0.091 / 0.0056 / 0.00033 rad/s; 4000 rpm, 15 N·m 0.014 /
+#: 0.0010 / 0.00043 rad/s; 300-4775 rpm over 2-30 N·m 0.012-0.15 / 0.00085-0.028 /
+#: 0.00013-0.0015 rad/s; the 5 A sensor offset alone 0.098 rad/s at order 1 (the speed shows
+#: the offset's first-order torque ripple, 0.92 N·m, which the measured currents hide).
+SPEED_ERROR_FEATURE_SCALES: tuple[float, ...] = (0.1, 0.01, 0.001)
+#: physical feature = scaled feature x FEATURE_SCALES (float64, shape (N_FEATURES,)).
+FEATURE_SCALES: np.ndarray = np.array(
+    [v for v in CURRENT_ERROR_FEATURE_SCALES for _ in range(2)] * 2
+    + [v for v in SPEED_ERROR_FEATURE_SCALES for _ in range(2)])
+FEATURE_SCALES.setflags(write=False)
+_INV_FEATURE_SCALES = 1.0 / FEATURE_SCALES
+_INV_FEATURE_SCALES.setflags(write=False)
+#: Observation elements of the held coefficients (action_mode="harmonic_incremental"), in
+#: units of max_voltage like the action (HARMONIC_ACTION_NAMES order), bounds +-1.
+COEF_OBS_NAMES: tuple[str, ...] = tuple(f"coef_{n}" for n in HARMONIC_ACTION_NAMES)
+
+
+@njit(cache=True)
+def feature_products(c, out) -> None:
+    """The N_FEATURES products of one controller sample (FEATURE_NAMES order).
+
+    For each error signal x (FEATURE_SIGNALS) and order h (HARMONIC_ORDERS): x cos(h theta_e)
+    and x sin(h theta_e). A feature is (2 / W) x the sum of its product over the last W
+    samples (the env keeps the running sums, ``envs._kernels.lane_step``).
+
+    Args:
+        c: controller state (layout.N_CTRL,) holding the sample: ``C_ID_REF - C_ID_M`` and
+            ``C_IQ_REF - C_IQ_M`` (A), ``C_WREF - C_W_M`` (rad/s), angle ``C_TH_E`` (rad).
+        out: (N_FEATURES,) float64, written.
+    """
+    th = c[L.C_TH_E]
+    e_d = c[L.C_ID_REF] - c[L.C_ID_M]
+    e_q = c[L.C_IQ_REF] - c[L.C_IQ_M]
+    e_w = c[L.C_WREF] - c[L.C_W_M]
+    j = 0
+    for h in HARMONIC_ORDERS:
+        ch = math.cos(h * th)
+        sh = math.sin(h * th)
+        out[j] = e_d * ch
+        out[j + 1] = e_d * sh
+        out[6 + j] = e_q * ch
+        out[6 + j + 1] = e_q * sh
+        out[12 + j] = e_w * ch
+        out[12 + j + 1] = e_w * sh
+        j += 2
+
+
+@njit(cache=True)
+def write_features(sums, count: int, out, offset: int) -> None:
+    """Scaled features into ``out[offset:offset + N_FEATURES]``.
+
+    ``clip((2 / count) sums[i] / FEATURE_SCALES[i], -OBS_BOUND, OBS_BOUND)``, float32.
+
+    Args:
+        sums: running sums of the N_FEATURES products over the last ``count`` samples.
+        count: samples in the sums (W once the buffer is full), >= 1.
+        out: the observation (float32), written from ``offset``.
+        offset: index of the first feature (N_OBS).
+    """
+    g = 2.0 / count
+    b = OBS_BOUND
+    for i in range(N_FEATURES):
+        out[offset + i] = _clip(g * sums[i] * _INV_FEATURE_SCALES[i], -b, b)
+
+
+def demodulate(x: npt.ArrayLike, theta_e: npt.ArrayLike) -> np.ndarray:
+    """The numpy twin of the features of one signal: its (cos, sin) content per order.
+
+    Args:
+        x: samples (W,) of one error signal (A or rad/s), oldest first.
+        theta_e: their sampled electrical angles (W,), rad.
+
+    Returns:
+        (2 x len(HARMONIC_ORDERS),) float64, unscaled: (2 / W) sum x cos(h theta),
+        (2 / W) sum x sin(h theta) for h in HARMONIC_ORDERS.
+    """
+    xs = np.asarray(x, dtype=np.float64)
+    th = np.asarray(theta_e, dtype=np.float64)
+    out = []
+    for h in HARMONIC_ORDERS:
+        out += [2.0 / len(xs) * np.sum(xs * np.cos(h * th)),
+                2.0 / len(xs) * np.sum(xs * np.sin(h * th))]
+    return np.array(out)
+
+
+@dataclass(frozen=True, eq=False)
+class ObservationLayout:
+    """Names, units, scales and bounds of the observation for the env's options.
+
+    Build it with :func:`observation_layout`; the arrays are read-only.
+
+    Attributes:
+        observation: the env's ``observation`` (OBSERVATIONS).
+        action_mode: the env's ``action_mode`` (ACTION_MODES).
+        names: one name per element: OBS_NAMES, then FEATURE_NAMES ("features"), then
+            COEF_OBS_NAMES ("harmonic_incremental").
+        units: their units.
+        scales: physical value = observation x scale (float64).
+        low: lower bounds of the observation Box (float32).
+        high: upper bounds (float32).
+        features: index of the first feature, or None.
+        coefficients: index of the first held coefficient, or None.
+    """
+
+    observation: str
+    action_mode: str
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    scales: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    features: int | None
+    coefficients: int | None
+
+    @property
+    def size(self) -> int:
+        """The number of elements."""
+        return len(self.names)
+
+
+@functools.cache
+def observation_layout(observation: str = "default",
+                       action_mode: str = "dq") -> ObservationLayout:
+    """The observation's layout under the env's ``observation`` and ``action_mode``.
+
+    Raises:
+        ValueError: an unknown option, naming it, its value and the allowed values.
+    """
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation = {observation!r} is unknown; allowed: "
+                         f"{list(OBSERVATIONS)}")
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode = {action_mode!r} is unknown; allowed: "
+                         f"{list(ACTION_MODES)}")
+    names, units = list(OBS_NAMES), list(OBS_UNITS)
+    scales, high = [OBS_SCALES], [OBS_HIGH]
+    features = coefficients = None
+    if observation == "features":
+        features = len(names)
+        names += FEATURE_NAMES
+        units += FEATURE_UNITS
+        scales.append(FEATURE_SCALES)
+        high.append(np.full(N_FEATURES, OBS_BOUND, np.float32))
+    if action_mode == "harmonic_incremental":
+        coefficients = len(names)
+        names += COEF_OBS_NAMES
+        units += ["-"] * N_HARMONIC_ACTION
+        scales.append(np.ones(N_HARMONIC_ACTION))
+        high.append(np.ones(N_HARMONIC_ACTION, np.float32))
+    sc = np.concatenate(scales)
+    hi = np.concatenate(high).astype(np.float32)
+    lo = -hi
+    for a in (sc, hi, lo):
+        a.setflags(write=False)
+    return ObservationLayout(observation, action_mode, tuple(names), tuple(units), sc, lo, hi,
+                             features, coefficients)
 
 
 # ---------------------------------------------------------------------------- rewards ---
@@ -362,7 +602,11 @@ def action_effort_term(a_d: float, a_q: float) -> float:
 
 @njit(cache=True)
 def coefficient_effort_term(coef) -> float:
-    """|a|^2 of the clipped "harmonic"-mode coefficients (12,) (dimensionless, in [0, 12])."""
+    """|a|^2 of the harmonic coefficients (12,) (dimensionless, in [0, 12]).
+
+    The clipped action in "harmonic" mode; the held coefficients (not the increments) in
+    "harmonic_incremental" mode, so that both modes penalise the injected voltage alike.
+    """
     s = 0.0
     for v in coef:
         s += v * v

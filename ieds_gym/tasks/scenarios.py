@@ -217,3 +217,66 @@ class Randomization:
 # parameters, control.field_weakening = 0) redraws the points its check refuses.
 RANDOM_SPEED_RPM = (300.0, 4775.0)
 RANDOM_TORQUE_NM = (2.0, 30.0)
+
+
+@dataclass(frozen=True)
+class LoadStepRandomization:
+    """Ranges of the random load step of the env's ``load_steps`` (Condition 2-style shocks).
+
+    At every reset, with probability ``probability``, one :class:`LoadStep` at ``node`` (with
+    the torque demand's ``feedforward`` answer, as in :func:`condition2`) is drawn from the
+    env's ``np_random`` and added to the scenario's own load profile: its start uniform over
+    the episode (scenario time [settle, settle + episode_duration)), its duration uniform over
+    ``duration`` and its motor-side torque ``sign x magnitude``, the magnitude uniform over
+    ``delta_torque_nm`` and the sign + or - with equal odds. A step whose loaded point (the
+    steady operating point's torque plus the step) the drive cannot hold
+    (``physics.simulator.check_operating_point``, e.g. below 0 N·m or beyond the envelope) is
+    redrawn (start, duration, magnitude and sign).
+
+    Attributes:
+        probability: chance of a load step in an episode, in [0, 1].
+        delta_torque_nm: (low, high) magnitude of the step, N·m (motor side), 0 < low <= high.
+        duration: (low, high) length of the step, s, 0 < low <= high.
+        node: where the step acts (LOAD_NODES); the motor output by default, as Condition 2.
+        feedforward: the vehicle's torque demand answers the step (as Condition 2).
+    """
+
+    probability: float = 0.5
+    delta_torque_nm: tuple[float, float] = (2.0, 20.0)
+    duration: tuple[float, float] = (0.02, 0.1)
+    node: str = "input_shaft"
+    feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        p = self.probability
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+            raise ParameterError(f"LoadStepRandomization.probability = {p!r}: allowed range "
+                                 "[0, 1]")
+        for name, unit in (("delta_torque_nm", "N·m"), ("duration", "s")):
+            v = getattr(self, name)
+            ok = (isinstance(v, tuple) and len(v) == 2
+                  and all(isinstance(e, (int, float)) and not isinstance(e, bool)
+                          and math.isfinite(e) for e in v)
+                  and 0.0 < v[0] <= v[1])
+            if not ok:
+                raise ParameterError(f"LoadStepRandomization.{name} = {v!r}: allowed: a tuple "
+                                     f"(low, high) {unit} with 0 < low <= high")
+        if self.node not in LOAD_NODES:
+            raise ParameterError(f"LoadStepRandomization.node = {self.node!r} is unknown; "
+                                 f"allowed: {sorted(LOAD_NODES)}")
+        if not isinstance(self.feedforward, bool):
+            raise ParameterError(f"LoadStepRandomization.feedforward = {self.feedforward!r}: "
+                                 "allowed: True or False")
+
+    def draw_step(self, rng: np.random.Generator, t_begin: float,
+                  episode_duration: float) -> LoadStep:
+        """One step drawn from ``rng`` in this order: the start, uniform over
+        [t_begin, t_begin + episode_duration) s (scenario time), the duration, the magnitude,
+        the sign. Whether an episode has a step at all is the caller's first draw
+        (``rng.uniform() < probability``, ``envs.lanes.draw_load_step``).
+        """
+        t_start = float(t_begin + rng.uniform(0.0, episode_duration))
+        duration = float(rng.uniform(*self.duration))
+        magnitude = float(rng.uniform(*self.delta_torque_nm))
+        sign = 1.0 if rng.uniform() < 0.5 else -1.0
+        return LoadStep(t_start, duration, sign * magnitude, self.node, self.feedforward)
