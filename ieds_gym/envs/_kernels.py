@@ -1,12 +1,14 @@
 """The environment's per-step kernel: one agent step of one drive, and its prange batch.
 
 ``lane_step`` holds the action for ``n_periods`` control periods, calling the physics kernel
-:func:`ieds_gym.physics.integrate.step_period` once per period (in the harmonic action mode it
+:func:`ieds_gym.physics.integrate.step_period` once per period (in the harmonic action modes it
 synthesises each period's compensation voltage from the held Fourier coefficients and the
 sampled electrical angle, :func:`ieds_gym.tasks.synthesise_harmonic`), updates the moving means
-over one electrical period, evaluates the reward terms of :mod:`ieds_gym.tasks` and writes the next
-observation. ``batch_step`` is a ``prange`` loop over the very same ``lane_step``, so every lane
-of :class:`~ieds_gym.envs.vector.IEDSVectorEnv` equals :class:`~ieds_gym.envs.drive_env.IEDSEnv`
+over one electrical period (and, with ``observation="features"``, the running sums of the
+demodulated error features over the same window, :func:`ieds_gym.tasks.feature_products`),
+evaluates the reward terms of :mod:`ieds_gym.tasks` and writes the next observation.
+``batch_step`` is a ``prange`` loop over the very same ``lane_step``, so every lane of
+:class:`~ieds_gym.envs.vector.IEDSVectorEnv` equals :class:`~ieds_gym.envs.drive_env.IEDSEnv`
 bit for bit (no fastmath anywhere).
 
 All per-lane data lives in a few flat arrays so that one step is one call with few arguments
@@ -14,18 +16,22 @@ All per-lane data lives in a few flat arrays so that one step is one call with f
 
 * ``s`` (N_LANE,) float64, the lane state: physics state x and controller c (layout.X_*, C_*),
   then the moving-mean sums, buffer index and fill count, window, ext-segment pointer and count,
-  previous action, status, a scratch vector and the clipped harmonic coefficients (indices S_*
-  below);
+  previous action, status, a scratch vector, the held harmonic coefficients, and the feature
+  sums and products (indices S_* below);
 * ``k`` (N_CONST,) float64, the lane constants: lowered parameters (layout.P_*), then
-  max_voltage, the four reward weights and the nine bearing-channel weights (K_*);
+  max_voltage, the four reward weights, the nine bearing-channel weights, the increment
+  scale and where the opt-in observation elements go (K_*);
 * ``work`` layout WORK_SHAPE, the physics scratch;
 * ``buf`` (N_CH, cap) float64, circular buffers of the last W samples of Te and the 9 bearing
-  forces (cap >= W);
+  forces (cap >= W); with the features (``k[K_FEATURES] >= 0``) (N_CH + N_FEATURES, cap), the
+  rows from N_CH holding the last W feature products;
 * ``seg`` (n_seg_max, 1 + N_EXT) float64, the external torque as piecewise-constant segments:
   column 0 the first control period (index k) of the segment, columns 1: the torques (N·m) held
   from there on, steady body load included;
 * ``rec`` (cap_rec, N_REC) float64, the records of the periods of the step (layout.R_*);
-* ``obs`` (N_OBS,) float32, the observation, overwritten only with finite values;
+* ``obs`` (n_obs,) float32, the observation (``tasks.observation_layout``: N_OBS elements,
+  then the features, then the held coefficients, as the options ask), overwritten only with
+  finite values;
 * ``out`` (N_OUT,) float64, the step's reward, terms, status and bookkeeping (Q_*).
 
 The offsets of ``s``, ``k`` and ``out`` are declared layouts (``LANE``, ``CONST``, ``OUT``, see
@@ -41,6 +47,7 @@ from numba import njit, prange
 from ..physics import layout as L
 from ..physics.integrate import step_period
 from ..tasks import (
+    N_FEATURES,
     N_HARMONIC_ACTION,
     action_effort_term,
     bearing_force_term,
@@ -48,8 +55,11 @@ from ..tasks import (
     clip_action,
     coefficient_effort_term,
     failure_term,
+    feature_products,
+    increment_coefficients,
     synthesise_harmonic,
     torque_ripple_term,
+    write_features,
 )
 
 # ----------------------------------------------------------------------- lane state (S) ---
@@ -68,13 +78,22 @@ S_PREV_D = LANE.add("prev_d", "-", "observed previous action, d")
 S_PREV_Q = LANE.add("prev_q", "-", "observed previous action, q")
 S_STATUS = LANE.add("status", "-", "layout.ST_* of the last period run", kind="i")
 S_DEV = LANE.add("dev", "N", "scratch: 9 bearing-force deviations", 9)
-S_COEF = LANE.add("coef", "-", "harmonic mode: the clipped coefficients of the last step",
+S_COEF = LANE.add("coef", "-", "harmonic modes: the held coefficients (harmonic: the clipped "
+                  "action of the last step; harmonic_incremental: the running sum, 0 at reset)",
                   N_HARMONIC_ACTION)
+S_FSUM = LANE.add("feature_sums", "A, rad/s", "features: running sums of the feature products "
+                  "over the buffer (tasks.FEATURE_NAMES order)", N_FEATURES)
+S_FPROD = LANE.add("feature_products", "A, rad/s", "scratch: the feature products of the "
+                   "present sample", N_FEATURES)
 N_LANE = LANE.size
 
 # --------------------------------------------------------------------- action modes ---
 MODE_DQ = 0  # tasks.ACTION_MODES[0]: a = (a_d, a_q)
 MODE_HARMONIC = 1  # tasks.ACTION_MODES[1]: a = 12 Fourier coefficients
+MODE_HARMONIC_INCREMENTAL = 2  # tasks.ACTION_MODES[2]: a = 12 coefficient increments
+#: The kernel code of every ``tasks.ACTION_MODES`` entry.
+ACTION_MODE_CODES: dict[str, int] = {"dq": MODE_DQ, "harmonic": MODE_HARMONIC,
+                                     "harmonic_incremental": MODE_HARMONIC_INCREMENTAL}
 
 # ------------------------------------------------------------------- lane constants (K) ---
 CONST = L.Layout("lane constants")
@@ -85,6 +104,12 @@ K_W_BF = CONST.add("w_bearing_force", "-", "")
 K_W_AE = CONST.add("w_action_effort", "-", "")
 K_W_FAIL = CONST.add("w_failure", "-", "")
 K_BFW = CONST.add("bearing_weights", "-", "9 bearing-channel weights", 9)
+K_INC = CONST.add("increment_scale", "-", "harmonic_incremental: coefficient change per unit "
+                  "action per agent step")
+K_FEATURES = CONST.add("features_at", "-", "observation index of the first feature; -1: no "
+                       "features (observation='default')", kind="i")
+K_OBS_COEF = CONST.add("coefficients_at", "-", "observation index of the first held "
+                       "coefficient; -1: none (all modes but harmonic_incremental)", kind="i")
 N_CONST = CONST.size
 
 # ------------------------------------------------------------------------- outputs (Q) ---
@@ -121,8 +146,11 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
             V. MODE_HARMONIC: the 12 coefficients of ``tasks.HARMONIC_ACTION_NAMES``; each
             period's voltage is clip(max_voltage x synthesise_harmonic(a, theta_e), +-max_voltage)
             V per axis, theta_e the sampled electrical angle ``c[C_TH_E]`` that the drive's
-            current PI uses for the same period.
-        mode: MODE_DQ or MODE_HARMONIC.
+            current PI uses for the same period. MODE_HARMONIC_INCREMENTAL: 12 increments; the
+            held coefficients become clip(coef + k[K_INC] x a, -1, 1)
+            (``tasks.increment_coefficients``), then the voltage is synthesised as in
+            MODE_HARMONIC.
+        mode: MODE_DQ, MODE_HARMONIC or MODE_HARMONIC_INCREMENTAL.
         n_periods: control periods to run (the env's action_period; the pre-roll at reset).
             Records go to ``rec[j % cap_rec]``.
 
@@ -140,12 +168,15 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
             out[i] = 0.0
         out[Q_STATUS] = status
         return status
-    harmonic = mode == MODE_HARMONIC
+    harmonic = mode == MODE_HARMONIC or mode == MODE_HARMONIC_INCREMENTAL
     vmax = k[K_VMAX]
     coef = s[S_COEF:S_COEF + N_HARMONIC_ACTION]
-    if harmonic:
+    if mode == MODE_HARMONIC:
         for i in range(N_HARMONIC_ACTION):
             coef[i] = clip_action(a[i])
+    elif mode == MODE_HARMONIC_INCREMENTAL:
+        increment_coefficients(coef, a, k[K_INC])
+    if harmonic:
         ad = 0.0
         aq = 0.0
     else:
@@ -157,6 +188,12 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     cap = rec.shape[0]
     bfw = k[K_BFW:K_BFW + 9]
     dev = s[S_DEV:S_DEV + 9]
+    # observation="features": running sums of the feature products over the same window as
+    # the moving means (the rows N_CH.. of buf), O(N_FEATURES) per period
+    at_feat = int(k[K_FEATURES])
+    feats = at_feat >= 0
+    fsum = s[S_FSUM:S_FSUM + N_FEATURES]
+    prod = s[S_FPROD:S_FPROD + N_FEATURES]
     acc_tr = 0.0
     acc_bf = 0.0
     nd = 0
@@ -200,6 +237,16 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
             dev[ch] = v - s[S_SUM + 1 + ch] * inv
         acc_tr += torque_ripple_term(r[L.R_TE], te_mean)
         acc_bf += bearing_force_term(dev, bfw)
+        if feats:
+            # the sample step_period left in c (the one the observation shows)
+            feature_products(c, prod)
+            for m in range(N_FEATURES):
+                v = prod[m]
+                if full:
+                    fsum[m] += v - buf[N_CH + m, idx]
+                else:
+                    fsum[m] += v
+                buf[N_CH + m, idx] = v
         idx += 1
         if idx >= w:
             idx = 0
@@ -209,6 +256,12 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
                 for i in range(w):
                     t += buf[ch, i]
                 s[S_SUM + ch] = t
+            if feats:
+                for m in range(N_FEATURES):
+                    t = 0.0
+                    for i in range(w):
+                        t += buf[N_CH + m, i]
+                    fsum[m] = t
         s[S_IDX] = idx
         s[S_CNT] = min(cnt + 1, w)
         if st != L.ST_OK:
@@ -236,7 +289,19 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     s[S_PREV_D] = ad
     s[S_PREV_Q] = aq
     s[S_STATUS] = st
-    build_observation(c, ad, aq, obs)
+    ok = True
+    if feats:  # the observation is written whole or not at all (finite values only)
+        for m in range(N_FEATURES):
+            if not math.isfinite(fsum[m]):
+                ok = False
+    if ok:
+        ok = build_observation(c, ad, aq, obs)
+    if ok and feats:
+        write_features(fsum, int(s[S_CNT]), obs, at_feat)
+    at_coef = int(k[K_OBS_COEF])
+    if ok and at_coef >= 0:
+        for i in range(N_HARMONIC_ACTION):
+            obs[at_coef + i] = coef[i]
     return st
 
 
@@ -245,9 +310,10 @@ def batch_step(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, 
                OUT) -> None:
     """``lane_step`` over the lanes with ``active[i]``, in parallel; arrays carry a lane axis.
 
-    S (N, N_LANE), K (N, N_CONST), WORK (N, *WORK_SHAPE), BUF (N, N_CH, cap),
-    SEG (N, n_seg_max, SEG_COLS), REC (N, cap_rec, N_REC), A (N, 2) (MODE_DQ) or (N, 12)
-    (MODE_HARMONIC) float64 actions, active (N,) bool, OBS (N, N_OBS) float32, OUT (N, N_OUT).
+    S (N, N_LANE), K (N, N_CONST), WORK (N, *WORK_SHAPE), BUF (N, n_rows, cap) (n_rows =
+    N_CH, or N_CH + N_FEATURES with the features), SEG (N, n_seg_max, SEG_COLS),
+    REC (N, cap_rec, N_REC), A (N, 2) (MODE_DQ) or (N, 12) (the harmonic modes) float64
+    actions, active (N,) bool, OBS (N, n_obs) float32, OUT (N, N_OUT).
     Inactive lanes are left untouched.
     """
     for i in prange(S.shape[0]):

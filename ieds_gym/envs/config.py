@@ -26,6 +26,7 @@ from ..tasks.scenarios import (
     RANDOM_SPEED_RPM,
     RANDOM_TORQUE_NM,
     SCENARIOS,
+    LoadStepRandomization,
     Randomization,
     Scenario,
     get_scenario,
@@ -49,10 +50,13 @@ class EnvArgs:
     episode_duration: float = 0.5
     action_period: int = 1
     action_mode: str = "dq"
+    observation: str = "default"
     max_voltage: float = 10.0
+    increment_scale: float = T.INCREMENT_SCALE
     reward_weights: Mapping[str, float] | None = None
     params: str | IEDSParams | Mapping[str, float] | None = None
     domain_randomization: bool | Randomization = False
+    load_steps: bool | LoadStepRandomization = False
     bearing_directions: str = "z"
     dt: float = 10e-6
     render_mode: str | None = None
@@ -124,10 +128,13 @@ class EnvConfig:
     episode_duration: float
     action_period: int
     action_mode: str  # tasks.ACTION_MODES
+    observation: str  # tasks.OBSERVATIONS
     max_voltage: float
+    increment_scale: float  # harmonic_incremental: coefficient change per unit action
     reward_weights: Mapping[str, float]
     params: IEDSParams  # the drive before domain randomisation
     randomization: Randomization | None
+    load_steps: LoadStepRandomization | None  # the random load step drawn at reset, if any
     bearing_directions: str
     dt: float
     render_mode: str | None
@@ -140,13 +147,30 @@ class EnvConfig:
 
     @property
     def n_action(self) -> int:
-        """Action length: 2 ("dq") or 12 ("harmonic")."""
+        """Action length: 2 ("dq") or 12 ("harmonic", "harmonic_incremental")."""
         return T.N_ACTION[self.action_mode]
 
     @property
     def kernel_mode(self) -> int:
-        """The kernel's action mode (``_kernels.MODE_DQ`` / ``MODE_HARMONIC``)."""
-        return K.MODE_HARMONIC if self.action_mode == "harmonic" else K.MODE_DQ
+        """The kernel's action mode (``_kernels.MODE_DQ``, ``MODE_HARMONIC``,
+        ``MODE_HARMONIC_INCREMENTAL``).
+        """
+        return K.ACTION_MODE_CODES[self.action_mode]
+
+    @property
+    def obs_layout(self) -> T.ObservationLayout:
+        """Names, units, scales and bounds of the observation (``tasks.observation_layout``)."""
+        return T.observation_layout(self.observation, self.action_mode)
+
+    @property
+    def features(self) -> bool:
+        """observation="features": the kernel keeps the demodulated error features."""
+        return self.observation == "features"
+
+    @property
+    def n_buffer_rows(self) -> int:
+        """Rows of the lane's circular buffers: the moving means, plus the feature products."""
+        return K.N_CH + (T.N_FEATURES if self.features else 0)
 
     @property
     def random_operating_point(self) -> bool:
@@ -155,7 +179,11 @@ class EnvConfig:
 
     @property
     def deterministic(self) -> bool:
-        """No draw at reset: the pre-rolled start can be cached."""
+        """No draw before the pre-roll at reset: the pre-rolled start can be cached.
+
+        A random load step (``load_steps``) starts inside the episode, after the pre-roll, so
+        it is drawn on top of the cached start.
+        """
         return self.randomization is None and not self.random_operating_point
 
     @classmethod
@@ -179,9 +207,10 @@ class EnvConfig:
     @classmethod
     def from_args(cls, args: EnvArgs) -> EnvConfig:
         """Validate :class:`EnvArgs` (see :meth:`from_kwargs`)."""
-        (reward_mode, scenario, episode_duration, action_period, action_mode, max_voltage,
-         reward_weights, params, domain_randomization, bearing_directions, dt, render_mode,
-         record_periods, integrator) = (getattr(args, n) for n in ENV_ARGS)  # (shallow)
+        (reward_mode, scenario, episode_duration, action_period, action_mode, observation,
+         max_voltage, increment_scale, reward_weights, params, domain_randomization,
+         load_steps, bearing_directions, dt, render_mode, record_periods,
+         integrator) = (getattr(args, n) for n in ENV_ARGS)  # (shallow)
         if reward_mode not in T.REWARD_MODES:
             raise ValueError(f"reward_mode = {reward_mode!r} is unknown; allowed: "
                              f"{list(T.REWARD_MODES)}")
@@ -233,6 +262,15 @@ class EnvConfig:
                 or not (math.isfinite(max_voltage) and 0.0 < max_voltage <= u_max):
             raise ValueError(f"max_voltage = {max_voltage!r} V is outside the allowed range "
                              f"(0, {u_max:.4g}] V (the inverter's linear range U_dc/sqrt3)")
+        if isinstance(increment_scale, bool) or not isinstance(increment_scale, (int, float)) \
+                or not (math.isfinite(increment_scale) and 0.0 < increment_scale <= 1.0):
+            raise ValueError(f"increment_scale = {increment_scale!r} is outside the allowed "
+                             "range (0, 1] (the largest coefficient change per agent step of "
+                             "action_mode='harmonic_incremental', in units of max_voltage)")
+        # observation
+        if not isinstance(observation, str) or observation not in T.OBSERVATIONS:
+            raise ValueError(f"observation = {observation!r} is unknown; allowed: "
+                             f"{list(T.OBSERVATIONS)}")
         # reward
         weights = dict(T.DEFAULT_REWARD_WEIGHTS[reward_mode])
         if reward_weights is not None:
@@ -261,6 +299,15 @@ class EnvConfig:
                              "False or a ieds_gym.scenarios.Randomization")
         if rnd is not None:  # every name must exist: one trial draw at the range midpoints
             prm.with_overrides({k: 0.5 * (lo + hi) for k, (lo, hi) in rnd.ranges.items()})
+        if load_steps is True:
+            steps: LoadStepRandomization | None = LoadStepRandomization()
+        elif load_steps is False:
+            steps = None
+        elif isinstance(load_steps, LoadStepRandomization):
+            steps = load_steps
+        else:
+            raise ValueError(f"load_steps = {load_steps!r}: allowed: True, False or a "
+                             "ieds_gym.tasks.scenarios.LoadStepRandomization")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode = {render_mode!r} is not supported; allowed: "
                              f"{[None, *RENDER_MODES]}")
@@ -270,9 +317,10 @@ class EnvConfig:
             check_operating_point(prm, sc.speed_rpm, sc.torque_nm)
         return cls(reward_mode=reward_mode, scenario=sc, scenario_name=name,
                    episode_duration=float(episode_duration), action_period=action_period,
-                   action_mode=action_mode, max_voltage=float(max_voltage),
-                   reward_weights=weights, params=prm,
-                   randomization=rnd, bearing_directions=bearing_directions, dt=float(dt),
+                   action_mode=action_mode, observation=observation,
+                   max_voltage=float(max_voltage), increment_scale=float(increment_scale),
+                   reward_weights=weights, params=prm, randomization=rnd, load_steps=steps,
+                   bearing_directions=bearing_directions, dt=float(dt),
                    render_mode=render_mode, record_periods=record_periods, control_period=ts,
                    n_substeps=n_sub, n_steps=n_steps, n_preroll=int(round(n_pre)),
                    integrator=integrator)
@@ -286,6 +334,10 @@ class EnvConfig:
         k[K.K_W_TR], k[K.K_W_BF] = w["torque_ripple"], w["bearing_force"]
         k[K.K_W_AE], k[K.K_W_FAIL] = w["action_effort"], w["failure"]
         k[K.K_BFW:K.K_BFW + 9] = T.bearing_channel_weights(self.bearing_directions)
+        k[K.K_INC] = self.increment_scale
+        lay = self.obs_layout
+        k[K.K_FEATURES] = -1 if lay.features is None else lay.features
+        k[K.K_OBS_COEF] = -1 if lay.coefficients is None else lay.coefficients
         return k
 
 

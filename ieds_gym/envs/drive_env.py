@@ -24,7 +24,7 @@ from .. import tasks as T
 from ..physics import layout as L
 from . import _kernels as K
 from .config import DEFAULTS, RENDER_MODES, EnvConfig, env_signature
-from .lanes import Lanes, check_reset_options, record_info
+from .lanes import Lanes, check_reset_options, load_step_info, record_info
 from .render import TeHistory, render_frame
 
 
@@ -115,7 +115,17 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     the agent can act every `action_period` control periods (e.g. 50: 5 ms) with a
     12-number action instead of producing the 10 kHz waveform itself.
 
-    In both modes out-of-range actions are clipped to [-1, 1] (the clipped value is what the
+    `action_mode="harmonic_incremental"`: `Box(-1, 1, (12,), float32)`, the same 12 elements
+    in the same order, but each is an increment: at every agent step the env's held
+    coefficients become `coef = clip(coef + increment_scale x clip(a, -1, 1), -1, 1)`
+    (`tasks.increment_coefficients`; `increment_scale` default `tasks.INCREMENT_SCALE` = 0.05,
+    i.e. at most 0.5 V per step at the default 10 V), and the voltage is synthesised every
+    control period from the held coefficients exactly as in "harmonic". The coefficients
+    start at 0 at every reset and are appended to the observation, so a memoryless policy is
+    a learned adaptive law (an integrator of its own output), as the resonant controllers of
+    the classical baselines are.
+
+    In all modes out-of-range actions are clipped to [-1, 1] (the clipped value is what the
     reward's action effort sees); an action with NaN or inf, or not of the mode's shape,
     raises `ValueError`. `info["records"]` (`record_periods=True`) holds each period's applied
     voltage in its `layout.R_COMP_D` / `R_COMP_Q` columns.
@@ -155,8 +165,69 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     The angle is the sampled rotor electrical angle theta_e = P_n theta_m; Te_est is eq. 6 on
     the sampled currents (it hides a sensor offset; the reward uses the true torque).
     The previous action is the compensation voltage of the step's last control period over
-    `max_voltage`: the clipped action in "dq" mode, the last synthesised voltage in
-    "harmonic" mode (so the shape is the same in both modes).
+    `max_voltage`: the clipped action in "dq" mode, the last synthesised voltage in the
+    harmonic modes (so the shape is the same in all modes).
+
+    The options `observation` and `action_mode` append elements after these 14 (names, units,
+    scales and bounds of the whole observation: `tasks.observation_layout(observation,
+    action_mode)`; `tasks.decode_observation(obs, observation=..., action_mode=...)` decodes
+    them too); the default observation is the 14 elements above, unchanged.
+
+    `observation="features"`: shape `(32,)`, the 14 elements, then 18 demodulated error
+    features (lock-in / sliding DFT over the last electrical period, what a resonant
+    controller integrates). For each error signal x, the measured current errors
+    `i_d_ref - i_d_meas`, `i_q_ref - i_q_meas` (A, `layout.C_ID_REF - C_ID_M`, ...) and the
+    speed error `w_ref - omega_m` (rad/s, `C_WREF - C_W_M`), and each electrical order
+    h = 1, 6, 12: `x_cos_h = (2/W) sum_k x_k cos(h theta_k)` and `x_sin_h` alike, over the
+    last W samples k (the samples the observation shows, one per control period, the present
+    one included; theta_k the sampled electrical angle; W the moving means' window of Rewards;
+    before the buffer is full the sum is divided by the count), divided by the public scale
+    `tasks.FEATURE_SCALES` and clipped to +-10. The kernel keeps running sums of the 18
+    products over circular buffers (one add and one subtract per period, re-summed once per
+    window), so the cost does not grow with W; `tasks.demodulate` is the numpy twin. The
+    scales (`tasks.CURRENT_ERROR_FEATURE_SCALES`, `SPEED_ERROR_FEATURE_SCALES`) put the plain
+    drive's features at about 0.1-1 from 300 to 4775 rpm. A current-sensor offset shows in the
+    speed-error order-1 features, not in the measured current errors (docs/MODEL.md §3).
+
+    | Num | Feature      | Unit  | Scale | Min | Max |
+    |-----|--------------|-------|-------|-----|-----|
+    | 14  | id_err_cos1  | A     | 10    | -10 | 10  |
+    | 15  | id_err_sin1  | A     | 10    | -10 | 10  |
+    | 16  | id_err_cos6  | A     | 10    | -10 | 10  |
+    | 17  | id_err_sin6  | A     | 10    | -10 | 10  |
+    | 18  | id_err_cos12 | A     | 1     | -10 | 10  |
+    | 19  | id_err_sin12 | A     | 1     | -10 | 10  |
+    | 20  | iq_err_cos1  | A     | 10    | -10 | 10  |
+    | 21  | iq_err_sin1  | A     | 10    | -10 | 10  |
+    | 22  | iq_err_cos6  | A     | 10    | -10 | 10  |
+    | 23  | iq_err_sin6  | A     | 10    | -10 | 10  |
+    | 24  | iq_err_cos12 | A     | 1     | -10 | 10  |
+    | 25  | iq_err_sin12 | A     | 1     | -10 | 10  |
+    | 26  | w_err_cos1   | rad/s | 0.1   | -10 | 10  |
+    | 27  | w_err_sin1   | rad/s | 0.1   | -10 | 10  |
+    | 28  | w_err_cos6   | rad/s | 0.01  | -10 | 10  |
+    | 29  | w_err_sin6   | rad/s | 0.01  | -10 | 10  |
+    | 30  | w_err_cos12  | rad/s | 0.001 | -10 | 10  |
+    | 31  | w_err_sin12  | rad/s | 0.001 | -10 | 10  |
+
+    `action_mode="harmonic_incremental"`: the 12 held coefficients follow (after the features
+    when both options are on: element 14 + offset, or 32 + offset), in units of
+    `max_voltage`, after this step's increment; 0 at reset.
+
+    | Offset | Held coefficient | Unit | Scale | Min | Max |
+    |--------|------------------|------|-------|-----|-----|
+    | 0      | coef_d_cos1      | -    | 1     | -1  | 1   |
+    | 1      | coef_d_sin1      | -    | 1     | -1  | 1   |
+    | 2      | coef_d_cos6      | -    | 1     | -1  | 1   |
+    | 3      | coef_d_sin6      | -    | 1     | -1  | 1   |
+    | 4      | coef_d_cos12     | -    | 1     | -1  | 1   |
+    | 5      | coef_d_sin12     | -    | 1     | -1  | 1   |
+    | 6      | coef_q_cos1      | -    | 1     | -1  | 1   |
+    | 7      | coef_q_sin1      | -    | 1     | -1  | 1   |
+    | 8      | coef_q_cos6      | -    | 1     | -1  | 1   |
+    | 9      | coef_q_sin6      | -    | 1     | -1  | 1   |
+    | 10     | coef_q_cos12     | -    | 1     | -1  | 1   |
+    | 11     | coef_q_sin12     | -    | 1     | -1  | 1   |
 
     ## Rewards
 
@@ -177,7 +248,9 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     Te is the TRUE electromagnetic torque (eq. 6 on the true currents, `layout.R_TE`), not the
     estimate from the sampled currents. Scales: `tasks.TORQUE_RIPPLE_SCALE` = 1 N·m,
     `tasks.BEARING_FORCE_SCALE` = 10 N. The action effort is a_d^2 + a_q^2 in "dq" mode and
-    the sum of the 12 squared coefficients in "harmonic" mode (once per agent step).
+    the sum of the 12 squared coefficients in "harmonic" mode (once per agent step); in
+    "harmonic_incremental" mode the sum of the 12 squared held coefficients after the step's
+    increment (the injected voltage, as in "harmonic", not the increment).
     Bearing-force channels: the dynamic bearing forces (k u + c v) of the three shafts; the
     tangential z direction by default, any of x (axial), y (radial), z with
     `bearing_directions` ("xyz" for all three). Uncompensated Condition 1 gives about 0.43
@@ -199,6 +272,19 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     from `self.np_random` (`reset(seed=...)`; `seed=None` never reseeds).
     `reset(options={"speed_rpm": ..., "torque_nm": ...})` overrides the operating point for
     that episode.
+
+    `load_steps=True` (or a `scenarios.LoadStepRandomization`) adds Condition 2-style load
+    shocks for training: at each reset, with probability `probability` (default 0.5), one
+    `LoadStep` at the motor output (`node="input_shaft"`, with the torque demand's
+    feed-forward answer, as Condition 2) is laid on top of the scenario's load profile (fixed
+    scenarios and "random" alike): its start uniform over the episode (scenario time
+    [0.2, 0.2 + episode_duration) s), its duration uniform over `duration` (default
+    0.02-0.1 s), its torque `+-` a magnitude uniform over `delta_torque_nm` (default
+    2-20 N·m, sign + or - with equal odds), redrawn while `check_operating_point` refuses the
+    loaded point (steady torque + step). Draw order after the operating point: the
+    probability's uniform, then start, duration, magnitude, sign. `info["load_step"]` at reset
+    holds the drawn step (`t_start` s, `duration` s, `delta_torque_nm` N·m). The step starts
+    after the pre-roll, so a fixed scenario keeps its cached start.
 
     Time: the simulation starts at scenario time t = 0 at the equilibrium; the episode starts
     after the pre-roll, at t = 0.2 s. `info["t"]` is the scenario time (s) at the start of the
@@ -226,7 +312,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     from sampled currents), `i_d`, `i_q` (true currents, A), `F_mesh1`, `F_mesh2` (dynamic
     mesh forces, N), `F_bearing` ((3, 3) N, shaft x direction x-y-z), `speed_rpm`, `t` (s),
     `diverged`; step only: `reward_terms`; reset only: `speed_ref_rpm`, `load_torque_nm`
-    (the operating point) and, with randomisation, `randomization` (the drawn overrides).
+    (the operating point), with randomisation `randomization` (the drawn overrides) and,
+    with `load_steps` when a step was drawn, `load_step`.
     For `action_period > 1` the signals are those of the step's last control period;
     `record_periods=True` adds `info["records"]`, the (action_period, layout.N_REC) records
     of every period of the step (columns `layout.R_*`).
@@ -247,10 +334,13 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     | `episode_duration`     | float, s               | 0.5            |
     | `action_period`        | int, control periods   | 1              |
     | `action_mode`          | str                    | "dq"           |
+    | `observation`          | str                    | "default"      |
     | `max_voltage`          | float, V               | 10.0           |
+    | `increment_scale`      | float, -               | 0.05           |
     | `reward_weights`       | dict[str, float]       | see Rewards    |
     | `params`               | str, IEDSParams, dict  | the scenario's |
     | `domain_randomization` | bool or Randomization  | False          |
+    | `load_steps`           | bool or LoadStepRand.  | False          |
     | `bearing_directions`   | str                    | "z"            |
     | `dt`                   | float, s               | 10e-6          |
     | `render_mode`          | str or None            | None           |
@@ -266,9 +356,14 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
       episode length (Episode End).
     - `action_period`: control periods (100 µs) per agent step, in [1, 100000]; 1 = the agent
       acts at 10 kHz.
-    - `action_mode`: "dq" (the d-q voltage) or "harmonic" (its Fourier coefficients of
-      orders 1, 6, 12, synthesised every control period); see Action Space.
+    - `action_mode`: "dq" (the d-q voltage), "harmonic" (its Fourier coefficients of
+      orders 1, 6, 12, synthesised every control period) or "harmonic_incremental"
+      (increments of those coefficients, which the env holds); see Action Space.
+    - `observation`: "default" (the 14 elements) or "features" (plus the 18 demodulated
+      error features); see Observation Space.
     - `max_voltage`: the action scale, in (0, U_dc/sqrt3] = (0, 66.4] V for the paper drive.
+    - `increment_scale`: "harmonic_incremental" only (ignored otherwise): the largest change
+      of a held coefficient per agent step, in units of `max_voltage`, in (0, 1].
     - `reward_weights`: weights >= 0 of terms in `tasks.REWARD_TERMS`; the terms it names
       replace the defaults, unknown terms are rejected.
     - `params`: a preset name ("paper", "default") or an `IEDSParams` (the scenario's own
@@ -276,6 +371,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
       e.g. {"sensor.offset_a": 2.0}.
     - `domain_randomization`: True (ranges of `scenarios.Randomization()`) or a
       `Randomization`: parameter overrides redrawn at every reset, on top of `params`.
+    - `load_steps`: True (ranges of `scenarios.LoadStepRandomization()`) or a
+      `LoadStepRandomization`: a random load step per episode (see Starting State).
     - `bearing_directions`: bearing-force channels, "x", "y", "z", "xy", "xz", "yz" or "xyz".
     - `dt`: integration step; must divide T_s and lie in RK4's stability region (<= 20 µs).
     - `render_mode`: "rgb_array" (recent Te trace and spectrum, (480, 640, 3) uint8) or None.
@@ -304,7 +401,11 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
       the drive run its whole torque-speed envelope up to 4775 rpm, the coast flank has its
       own line of action, the default integrator is the multirate scheme, Condition 2 is the
       paper's load shock at the motor output, and `scenario="random"` draws over the
-      envelope. Observation, action and reward layouts are unchanged.
+      envelope. Observation, action and reward layouts are unchanged. Within v1, the opt-in
+      `observation="features"` (demodulated error features), `action_mode=
+      "harmonic_incremental"` (with `increment_scale`) and `load_steps` were added; the
+      default observation, action and dynamics are unchanged (bit for bit), so the ids keep
+      -v1.
     * v0 (ieds-gym 0.1.0): initial version. Within v0, the opt-in `action_mode="harmonic"`
       was added (the default "dq" mode unchanged, so the ids kept -v0). `gymnasium.make`
       of a -v0 id now raises gymnasium's `DeprecatedEnv`, naming -v1.
@@ -321,7 +422,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         self.metadata = {**type(self).metadata, "control_period": cfg.control_period,
                          "dt": cfg.dt, "agent_period": cfg.action_period * cfg.control_period}
         self.action_space = spaces.Box(-1.0, 1.0, (cfg.n_action,), np.float32)
-        self.observation_space = spaces.Box(T.OBS_LOW, T.OBS_HIGH, dtype=np.float32)
+        lay = cfg.obs_layout
+        self.observation_space = spaces.Box(lay.low, lay.high, dtype=np.float32)
         self.max_episode_steps = cfg.n_steps
         self._a = np.zeros(cfg.n_action)
         self._lanes = Lanes(cfg, 1)
@@ -390,6 +492,9 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         info["load_torque_nm"] = float(ln.ops[0, 1])
         if ln.overrides[0] is not None:
             info["randomization"] = dict(ln.overrides[0])
+        step = ln.load_steps[0]
+        if step is not None:
+            info["load_step"] = load_step_info(step)
         return self._obs.copy(), info
 
     # ------------------------------------------------------------------------- step ---
@@ -397,7 +502,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         """Apply ``action`` (clipped to [-1, 1]) for action_period periods (Action Space).
 
         Raises:
-            ValueError: action not of shape (2,) ("dq") / (12,) ("harmonic") or not finite.
+            ValueError: action not of shape (2,) ("dq") / (12,) (the harmonic modes) or not
+                finite.
             gymnasium.error.ResetNeeded: before the first reset or after a termination.
         """
         if self._needs_reset:
@@ -409,7 +515,10 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         cfg = self.config
         if action.shape != (cfg.n_action,):
             what = ("d, q compensation in [-1, 1]" if cfg.action_mode == "dq" else
-                    "harmonic coefficients in [-1, 1]: " + ", ".join(T.HARMONIC_ACTION_NAMES))
+                    "harmonic coefficients in [-1, 1]: " + ", ".join(T.HARMONIC_ACTION_NAMES)
+                    if cfg.action_mode == "harmonic" else
+                    "increments of the harmonic coefficients in [-1, 1]: "
+                    + ", ".join(T.HARMONIC_ACTION_NAMES))
             raise ValueError(f"action must have shape ({cfg.n_action},) with action_mode="
                              f"{cfg.action_mode!r} ({what}); got shape {action.shape}")
         a = self._a

@@ -2,10 +2,11 @@
 
 An episode starts in four steps, the same for :class:`~ieds_gym.envs.drive_env.IEDSEnv` (one
 lane) and :class:`~ieds_gym.envs.vector.IEDSVectorEnv` (N lanes): :func:`setup_lane` draws the
-drive and operating point and builds the equilibrium start; :class:`Lanes` loads it into the
-lane arrays, pre-rolls it with zero compensation in the kernel
-(:func:`~ieds_gym.envs._kernels.batch_step`), redraws the lanes whose pre-roll failed and,
-for a deterministic scenario, caches the pre-rolled start once.
+drive, the operating point and (``load_steps``) the random load step and builds the equilibrium
+start; :class:`Lanes` loads it into the lane arrays, pre-rolls it with zero compensation in the
+kernel (:func:`~ieds_gym.envs._kernels.batch_step`), redraws the lanes whose pre-roll failed
+and, for a deterministic scenario, caches the pre-rolled start once (a random load step starts
+after the pre-roll, so it is drawn and laid over the cached start).
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ from ..physics import layout as L
 from ..physics.control import sample_into
 from ..physics.equilibrium import equilibrium, load_torque_at_body
 from ..physics.integrate import WORK_SHAPE
-from ..physics.params import ParameterError
+from ..physics.params import IEDSParams, ParameterError
 from ..physics.simulator import RPM, DivergenceError, check_operating_point
-from ..tasks.scenarios import RANDOM_SPEED_RPM, RANDOM_TORQUE_NM
+from ..tasks.scenarios import RANDOM_SPEED_RPM, RANDOM_TORQUE_NM, LoadStep
 from . import _kernels as K
 from .config import EnvConfig
 
@@ -48,9 +49,14 @@ def start_state(p: np.ndarray, speed_rpm: float, torque_nm: float
     """
     x, c = equilibrium(p, speed_rpm * RPM, torque_nm, 0.0)
     sample_into(x, c, p)
+    return x, c, steady_ext(p, torque_nm)
+
+
+def steady_ext(p: np.ndarray, torque_nm: float) -> np.ndarray:
+    """The steady external inputs (N_EXT,): the body load of a motor torque ``torque_nm``."""
     base_ext = np.zeros(L.N_EXT)
     base_ext[7] = -load_torque_at_body(p, torque_nm)
-    return x, c, base_ext
+    return base_ext
 
 
 @dataclass
@@ -64,6 +70,7 @@ class LaneSetup:
     speed_rpm: float
     torque_nm: float
     overrides: dict[str, float] | None
+    load_step: LoadStep | None  # the random load step drawn for the episode (load_steps)
 
 
 def check_reset_options(options: Mapping[str, Any] | None,
@@ -81,19 +88,77 @@ def check_reset_options(options: Mapping[str, Any] | None,
     return {k: float(options[k]) for k in RESET_OPTIONS if k in options}
 
 
+def draw_load_step(cfg: EnvConfig, rng: np.random.Generator, params: IEDSParams,
+                   speed_rpm: float, torque_nm: float) -> LoadStep | None:
+    """The episode's random load step (``cfg.load_steps``), or None.
+
+    Draws from ``rng``: one uniform against ``probability`` (none when ``load_steps`` is off),
+    then ``LoadStepRandomization.draw_step`` (start inside the episode, duration, magnitude,
+    sign), redrawn while ``check_operating_point`` refuses the loaded point (the steady
+    torque plus the step) of the drive ``params``.
+
+    Raises:
+        ParameterError: no admissible step in MAX_REDRAWS draws (the operating point leaves
+            no room for the magnitudes of ``load_steps``).
+    """
+    ls = cfg.load_steps
+    if ls is None or not rng.uniform() < ls.probability:
+        return None
+    t_begin = cfg.n_preroll * cfg.control_period  # the episode's first period
+    for _ in range(MAX_REDRAWS):
+        step = ls.draw_step(rng, t_begin, cfg.episode_duration)
+        try:
+            check_operating_point(params, speed_rpm, torque_nm + step.delta_torque_nm)
+            return step
+        except ParameterError:
+            continue
+    raise ParameterError(
+        f"load_steps: no admissible load step in {MAX_REDRAWS} draws at {speed_rpm:g} rpm, "
+        f"{torque_nm:g} N·m: the drive refuses torque_nm +- delta_torque_nm = "
+        f"{ls.delta_torque_nm} N·m; allowed: magnitudes that keep the loaded point inside "
+        "the envelope (physics.simulator.check_operating_point)")
+
+
+def ext_segments(cfg: EnvConfig, p: np.ndarray, base_ext: np.ndarray,
+                 load_step: LoadStep | None) -> np.ndarray:
+    """The external torque of an episode as piecewise-constant segments (n_seg, SEG_COLS).
+
+    Column 0 the first control period of a segment, columns 1: the torques held from there
+    on: the steady body load ``base_ext``, the scenario's load steps and the random one.
+    """
+    sc = cfg.scenario
+    steps = sc.load_steps + ((load_step,) if load_step is not None else ())
+    if not steps:
+        seg = np.empty((1, K.SEG_COLS))
+        seg[0, 0] = 0.0
+        seg[0, 1:] = base_ext
+        return seg
+    n = cfg.n_preroll + cfg.n_steps * cfg.action_period + 1
+    t = np.arange(n) * cfg.control_period
+    ext = base_ext + sc.replace(load_steps=steps).external_torque(p, t)
+    starts = np.concatenate([[0], 1 + np.flatnonzero(np.any(ext[1:] != ext[:-1], axis=1))])
+    seg = np.empty((len(starts), K.SEG_COLS))
+    seg[:, 0] = starts
+    seg[:, 1:] = ext[starts]
+    return seg
+
+
 def setup_lane(cfg: EnvConfig, rng: np.random.Generator,
-               op: Mapping[str, float] | None = None) -> LaneSetup:
+               op: Mapping[str, float] | None = None, load_step: bool = True) -> LaneSetup:
     """Draw an episode's drive and operating point from ``rng`` and build its start state.
 
     Draw order (the seeding tree): parameter overrides (``Randomization.sample``), then the
     operating point (scenario="random": speed, then torque, redrawn while
-    ``check_operating_point`` refuses them). The start is the drive's static equilibrium at
-    scenario time 0 (:func:`start_state`).
+    ``check_operating_point`` refuses them), then the random load step (``load_steps``,
+    :func:`draw_load_step`). The start is the drive's static equilibrium at scenario time 0
+    (:func:`start_state`).
 
     Args:
         cfg: the env's configuration.
         rng: the env's (or lane's) ``np_random``.
         op: ``speed_rpm`` / ``torque_nm`` overriding the scenario's operating point.
+        load_step: draw the random load step (False: the cached start of a deterministic
+            scenario, on which :meth:`Lanes.start` draws it).
     """
     overrides = cfg.randomization.sample(rng) if cfg.randomization is not None else None
     params = cfg.params.with_overrides(overrides) if overrides else cfg.params
@@ -124,21 +189,10 @@ def setup_lane(cfg: EnvConfig, rng: np.random.Generator,
     s[K.S_X:K.S_X + L.N_STATE] = x
     s[K.S_C:K.S_C + L.N_CTRL] = c
     s[K.S_W] = window
-    # external torque: steady body load plus the scenario's load steps, as segments
-    if sc.load_steps:
-        n = cfg.n_preroll + cfg.n_steps * cfg.action_period + 1
-        t = np.arange(n) * cfg.control_period
-        ext = base_ext + sc.external_torque(p, t)
-        starts = np.concatenate([[0], 1 + np.flatnonzero(np.any(ext[1:] != ext[:-1], axis=1))])
-        seg = np.empty((len(starts), K.SEG_COLS))
-        seg[:, 0] = starts
-        seg[:, 1:] = ext[starts]
-    else:
-        seg = np.empty((1, K.SEG_COLS))
-        seg[0, 0] = 0.0
-        seg[0, 1:] = base_ext
+    step = draw_load_step(cfg, rng, params, speed, torque) if load_step else None
+    seg = ext_segments(cfg, p, base_ext, step)
     s[K.S_NSEG] = len(seg)
-    return LaneSetup(s, cfg.constants(p), seg, window, speed, torque, overrides)
+    return LaneSetup(s, cfg.constants(p), seg, window, speed, torque, overrides, step)
 
 
 def record_info(r: list[float]) -> dict[str, Any]:
@@ -149,6 +203,14 @@ def record_info(r: list[float]) -> dict[str, Any]:
         "F_bearing": np.array(r[L.R_FB0:L.R_FB0 + 9]).reshape(3, 3),
         "speed_rpm": r[L.R_SPEED] * RAD_S_TO_RPM, "t": r[L.R_T],
     }
+
+
+def load_step_info(step: LoadStep) -> dict[str, float]:
+    """``info["load_step"]`` at reset: the drawn step's start (scenario time, s), duration (s)
+    and motor-side torque (N·m).
+    """
+    return {"t_start": step.t_start, "duration": step.duration,
+            "delta_torque_nm": step.delta_torque_nm}
 
 
 def _rng(rngs: Sequence[np.random.Generator | None], i: int) -> np.random.Generator:
@@ -162,9 +224,10 @@ class Lanes:
     """The per-lane arrays of N drives and the one path that starts episodes in them.
 
     Arrays carry a lane axis: ``S`` (N, N_LANE), ``K`` (N, N_CONST), ``WORK``, ``BUF``
-    (N, N_CH, cap), ``SEG`` (N, n_seg, SEG_COLS), ``REC`` (N, action_period, N_REC), ``OBS``
-    (N, N_OBS) float32, ``OUT`` (N, N_OUT); ``BUF`` and ``SEG`` grow (new arrays) when a lane
-    needs more room, so take views of them again after :meth:`start`.
+    (N, cfg.n_buffer_rows, cap), ``SEG`` (N, n_seg, SEG_COLS), ``REC`` (N, action_period,
+    N_REC), ``OBS`` (N, cfg.obs_layout.size) float32, ``OUT`` (N, N_OUT); ``BUF`` and ``SEG``
+    grow (new arrays) when a lane needs more room, so take views of them again after
+    :meth:`start`.
     """
 
     def __init__(self, cfg: EnvConfig, n: int):
@@ -173,31 +236,37 @@ class Lanes:
         self.S = np.zeros((n, K.N_LANE))
         self.K = np.zeros((n, K.N_CONST))
         self.WORK = np.zeros((n, *WORK_SHAPE))
-        self.BUF = np.zeros((n, K.N_CH, 1))
+        self.BUF = np.zeros((n, cfg.n_buffer_rows, 1))
         self.SEG = np.zeros((n, 1, K.SEG_COLS))
         self.REC = np.zeros((n, cfg.action_period, L.N_REC))
-        self.OBS = np.zeros((n, T.N_OBS), np.float32)
+        self.OBS = np.zeros((n, cfg.obs_layout.size), np.float32)
         self.OUT = np.zeros((n, K.N_OUT))
         self.ops = np.full((n, 2), np.nan)  # (speed_rpm, torque_nm) of each lane's episode
         self.overrides: list[dict[str, float] | None] = [None] * n
+        self.load_steps: list[LoadStep | None] = [None] * n  # each lane's random load step
         self._zero = np.zeros((n, 2))
         self._cache: tuple[np.ndarray, ...] | None = None
 
-    def _load(self, i: int, ls: LaneSetup) -> None:
-        if ls.window > self.BUF.shape[2]:
-            grown = np.zeros((self.n, K.N_CH, ls.window))
-            grown[:, :, :self.BUF.shape[2]] = self.BUF
-            self.BUF = grown
-        if len(ls.seg) > self.SEG.shape[1]:
-            grown = np.zeros((self.n, len(ls.seg), K.SEG_COLS))
+    def _set_segments(self, i: int, seg: np.ndarray) -> None:
+        if len(seg) > self.SEG.shape[1]:
+            grown = np.zeros((self.n, len(seg), K.SEG_COLS))
             grown[:, :self.SEG.shape[1]] = self.SEG
             self.SEG = grown
+        self.SEG[i, :len(seg)] = seg
+        self.S[i, K.S_NSEG] = len(seg)
+
+    def _load(self, i: int, ls: LaneSetup) -> None:
+        if ls.window > self.BUF.shape[2]:
+            grown = np.zeros((self.n, self.BUF.shape[1], ls.window))
+            grown[:, :, :self.BUF.shape[2]] = self.BUF
+            self.BUF = grown
         self.S[i] = ls.s
         self.K[i] = ls.k
-        self.SEG[i, :len(ls.seg)] = ls.seg
+        self._set_segments(i, ls.seg)
         self.BUF[i] = 0.0
         self.ops[i] = (ls.speed_rpm, ls.torque_nm)
         self.overrides[i] = ls.overrides
+        self.load_steps[i] = ls.load_step
 
     def _preroll(self, lanes: np.ndarray) -> None:
         active = np.zeros(self.n, bool)
@@ -229,7 +298,7 @@ class Lanes:
         if cfg.deterministic and not op:
             if self._cache is None:
                 i = int(lanes[0])
-                self._load(i, setup_lane(cfg, _rng(rngs, i), op))
+                self._load(i, setup_lane(cfg, _rng(rngs, i), op, load_step=False))
                 self._preroll(lanes[:1])
                 if self.OUT[i, K.Q_STATUS] != L.ST_OK:
                     raise self._failure(i, f"the pre-roll of scenario {cfg.scenario_name!r} "
@@ -250,6 +319,18 @@ class Lanes:
             self.ops[lanes] = op0
             for i in lanes:
                 self.overrides[i] = None
+                self.load_steps[i] = None
+            if cfg.load_steps is not None:
+                # the step starts after the pre-roll: the cached start holds for it, only the
+                # segments change (the pre-roll's segments, all before it, are the same)
+                p = k[K.K_P:K.K_P + L.N_PARAMS]
+                base = steady_ext(p, float(op0[1]))
+                for i in lanes:
+                    step = draw_load_step(cfg, _rng(rngs, i), cfg.params, float(op0[0]),
+                                          float(op0[1]))
+                    if step is not None:
+                        self._set_segments(int(i), ext_segments(cfg, p, base, step))
+                        self.load_steps[i] = step
             return
         for i in lanes:
             self._load(int(i), setup_lane(cfg, _rng(rngs, i), op))
@@ -271,4 +352,5 @@ class Lanes:
 
 
 __all__ = ["MAX_REDRAWS", "RAD_S_TO_RPM", "RESET_OPTIONS", "LaneSetup", "Lanes",
-           "check_reset_options", "record_info", "setup_lane", "start_state"]
+           "check_reset_options", "draw_load_step", "ext_segments", "load_step_info",
+           "record_info", "setup_lane", "start_state", "steady_ext"]

@@ -17,11 +17,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .. import tasks as T
 from ..physics import layout as L
 from . import _kernels as K
 from .config import RENDER_MODES, EnvConfig, env_signature
-from .lanes import RAD_S_TO_RPM, Lanes, check_reset_options
+from .lanes import RAD_S_TO_RPM, Lanes, check_reset_options, load_step_info
 from .render import TeHistory, render_frame
 
 # (info key, record column) of the scalar physical signals
@@ -103,7 +102,8 @@ class IEDSVectorEnv(VectorEnv):
                          "control_period": cfg.control_period, "dt": cfg.dt,
                          "agent_period": cfg.action_period * cfg.control_period}
         self.single_action_space = spaces.Box(-1.0, 1.0, (cfg.n_action,), np.float32)
-        self.single_observation_space = spaces.Box(T.OBS_LOW, T.OBS_HIGH, dtype=np.float32)
+        lay = cfg.obs_layout
+        self.single_observation_space = spaces.Box(lay.low, lay.high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
         self._ln = Lanes(cfg, n)
@@ -148,8 +148,8 @@ class IEDSVectorEnv(VectorEnv):
                 ``reset_mask`` ((N,) bool, the lanes to reset; default all).
 
         Returns:
-            (observations (N, 14) float32, infos). Lanes outside the mask keep their
-            observation and have no info.
+            (observations (N, n_obs) float32 (n_obs = 14 by default, ``config.obs_layout``),
+            infos). Lanes outside the mask keep their observation and have no info.
         """
         seeds = self._lane_seeds(seed)
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
@@ -257,6 +257,16 @@ class IEDSVectorEnv(VectorEnv):
                     sub["_" + name] = rnd
                 infos["randomization"] = sub
                 infos["_randomization"] = rnd
+            stepped_lanes = reset & np.array([s is not None for s in self._ln.load_steps])
+            if stepped_lanes.any():
+                per_lane = [load_step_info(s) if s is not None and stepped_lanes[i] else None
+                            for i, s in enumerate(self._ln.load_steps)]
+                sub = {}
+                for name in ("t_start", "duration", "delta_torque_nm"):
+                    sub[name] = np.array([d[name] if d is not None else 0.0 for d in per_lane])
+                    sub["_" + name] = stepped_lanes
+                infos["load_step"] = sub
+                infos["_load_step"] = stepped_lanes
         return infos
 
     # ------------------------------------------------------------------------- step ---
@@ -266,8 +276,8 @@ class IEDSVectorEnv(VectorEnv):
 
         Args:
             actions: (N, 2) ("dq": d and q compensation in units of max_voltage) or (N, 12)
-                ("harmonic": the coefficients of ``tasks.HARMONIC_ACTION_NAMES``), in
-                [-1, 1] (clipped).
+                ("harmonic": the coefficients of ``tasks.HARMONIC_ACTION_NAMES``;
+                "harmonic_incremental": their increments), in [-1, 1] (clipped).
 
         Raises:
             ValueError: actions not of shape (N, 2) / (N, 12) or not finite.
@@ -279,7 +289,8 @@ class IEDSVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (n, cfg.n_action):
             what = ("one d, q action per lane" if cfg.action_mode == "dq" else
-                    "12 harmonic coefficients per lane")
+                    "12 harmonic coefficients per lane" if cfg.action_mode == "harmonic" else
+                    "12 harmonic coefficient increments per lane")
             raise ValueError(f"actions must have shape ({n}, {cfg.n_action}) with action_mode="
                              f"{cfg.action_mode!r} ({what}); got shape {a.shape}")
         if not a.flags.c_contiguous:
