@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import agent_eval as E  # noqa: E402
 
-from agents.config import config_path  # noqa: E402
+from agents.config import config_path, load_config  # noqa: E402
 from agents.policy_io import load_policy  # noqa: E402
 from agents.train import add_train_arguments, run_train  # noqa: E402
 from agents.wrappers import ResidualPolicy  # noqa: E402
@@ -39,7 +39,42 @@ MODELS = ROOT / "agents" / "models"
 #: name -> (env id, config variant or None)
 AGENTS = {"ppo_torque_ripple": ("ieds_gym/TorqueRipple-v1", None),
           "ppo_bearing_force": ("ieds_gym/BearingForce-v1", None),
-          "ppo_torque_ripple_residual": ("ieds_gym/TorqueRipple-v1", "residual")}
+          "ppo_torque_ripple_residual": ("ieds_gym/TorqueRipple-v1", "residual"),
+          # the generalists (issue: agents that generalise): the design chosen by
+          # benchmarks/compare_generalisation.py on training-time evaluation seeds; the
+          # shipped seed is seed 0 of the shipped command (the config's first seed), fixed
+          # before training, whatever seeds 1 and 2 give
+          "ppo_torque_ripple_generalist": ("ieds_gym/TorqueRipple-v1",
+                                           "generalist-residual_sr"),
+          "ppo_bearing_force_generalist": ("ieds_gym/BearingForce-v1",
+                                           "generalist-residual_sr")}
+#: The Condition 1 check recorded in a generalist's policy.json ("check") and reproduced by
+#: tests/test_agents_generalist.py: one training-time evaluation seed.
+CHECK_SEEDS = [10_000]
+
+
+def record_check(name: str, env_id: str) -> dict:
+    """Evaluate the shipped ``name`` on the suite's Condition 1 entry with :data:`CHECK_SEEDS`
+    through the leaderboard's own spec of it, and record the figure in its policy.json."""
+    from agents.registry import policies
+    from ieds_gym.evaluation import evaluator, registry, suite
+
+    entry = suite.get_entries(["condition1"])[0]
+    spec = {s.name: s for s in policies()}[name]
+    rows = {"none": evaluator.evaluate_entry(registry.NONE, entry, CHECK_SEEDS, env_id),
+            name: evaluator.evaluate_entry(spec, entry, CHECK_SEEDS, env_id)}
+    evaluator.add_paired_metrics(rows)
+    r = rows[name][0]
+    check = {"entry": "condition1", "env_id": env_id, "seeds": CHECK_SEEDS,
+             "Te_pp": r["Te_pp"], "Te_pp_reduction_pct": r["Te_pp_reduction_pct"],
+             "Fb_z_ac_rms": [r[f"Fb{j}z_ac_rms"] for j in (1, 2, 3)],
+             "how": "ieds_gym.evaluation.evaluator.evaluate_entry of the registry's spec on "
+                    "suite entry condition1 (benchmarks/train_agents.py record_check)"}
+    pj_path = MODELS / name / "policy.json"
+    pj = json.loads(pj_path.read_text())
+    pj["check"] = check
+    pj_path.write_text(json.dumps(pj, indent=2) + "\n")
+    return check
 
 
 def _fmt_bz(v: list[float]) -> str:
@@ -149,9 +184,8 @@ def main() -> int:
             if args.eval_only:
                 continue
             targs = add_train_arguments(argparse.ArgumentParser()).parse_args(argv)
-            base = None
-            if variant == "residual":
-                base = make_policy("qpmr_ffhc")
+            cfg = load_config(targs.config, env_id=env_id)
+            base = make_policy(cfg.residual["base"]) if cfg.residual["enabled"] else None
             if run_train(targs, base_policy=base) != 0:
                 return 1
             if args.seeds:
@@ -160,6 +194,8 @@ def main() -> int:
             dest.mkdir(parents=True, exist_ok=True)
             for f in ("policy.npz", "policy.json"):
                 shutil.copy(Path(args.out) / name / "policy" / f, dest / f)
+            if variant is not None and variant.startswith("generalist"):
+                print(f"{name}: check recorded {record_check(name, env_id)}")
     zero = E.measure_policy(E.ZeroPolicy(2))
     base = E.measure_policy(make_policy("qpmr_ffhc"))
     results = {"zero": zero, "qpmr_ffhc": base}

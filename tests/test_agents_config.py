@@ -124,7 +124,9 @@ def test_missing_required_keys_and_non_tables():
 
 def test_file_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"does not exist; the shipped configs are "
-                                          r"\['BearingForce-v1.toml', .*'TorqueRipple-v1.toml'\]"):
+                                          r"\['BearingForce-v1.generalist-residual_sr.toml', "
+                                          r"'BearingForce-v1.toml', "
+                                          r".*'TorqueRipple-v1.toml'\]"):
         load_config(tmp_path / "nope.toml")
     bad = tmp_path / "TorqueRipple-v1.toml"
     bad.write_text("[ppo\nn_steps = 3\n")
@@ -143,7 +145,10 @@ def test_file_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"env id 'x' is unknown"):
         config_path("x")
     with pytest.raises(ConfigError, match=r"no config variant 'fast'.*shipped variants: "
-                                          r"\['dq', 'residual'\]"):
+                                          r"\['dq', 'generalist-features', "
+                                          r"'generalist-incremental', "
+                                          r"'generalist-plain', 'generalist-residual_sr', "
+                                          r"'generalist-residual_sr_features', 'residual'\]"):
         config_path(IDS[0], "fast")
 
 
