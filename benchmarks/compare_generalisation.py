@@ -11,9 +11,10 @@ perturbed drives) **with training-time evaluation seeds (10000 and up), never th
 
 Printed table: per design, the Te p-p reduction [%] against no compensation on Condition 1, the
 IQM over the held-out points (x evaluation seeds), perturbed, sensor_offset and Condition 2, the
-normalised-score IQM over all entries (0 = none, 1 = QPMR+FFHC), the mean-torque error and the
-training wall time; each the mean over the training seeds with a 95 % Student-t interval over
-them (with 3 seeds a bootstrap interval would understate the spread). For the bearing-force id
+normalised-score IQM over all entries (0 = none, 1 = QPMR+FFHC), the largest change of the mean
+torque against no compensation (same entry and seed) and the training wall time; each the mean
+over the training seeds with a 95 % Student-t interval over them (with 3 seeds a bootstrap
+interval would understate the spread). For the bearing-force id
 the bearing z-force AC RMS (mean of shafts 1-3) per group replaces the torque columns.
 
 Usage (one job at a time on the 2-core machine; runs and evaluations are reused when their
@@ -54,7 +55,7 @@ REFERENCES = ("qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 DEFAULT_EVAL_SEEDS = (10_100, 10_101, 10_102)
 TORQUE_COLUMNS = ("condition1", "heldout_iqm", "perturbed", "sensor_offset", "condition2",
                   "score_iqm", "mean_torque_error_pct", "wall_s")
-BEARING_COLUMNS = ("paper", "heldout", "perturbed", "condition1_Te_pp_red", "wall_s")
+BEARING_COLUMNS = ("fb_paper", "fb_heldout", "fb_perturbed", "condition1_Te_pp_red", "wall_s")
 
 
 def config_file(env_id: str, design: str) -> Path:
@@ -114,8 +115,13 @@ def run_metrics(rows: dict[str, dict[str, list[dict[str, Any]]]], name: str,
     held = [e.name for e in entries if e.group == "heldout"]
     red_held = [x for e in held for x in vals(e, "Te_pp_reduction_pct")]
     scores = [x for e in entries for x in vals(e.name, "score")]
-    terr = [abs(r["Te_mean_error"]) / max(abs(r["Te_mean"]), 1e-9) * 100.0
-            for e in entries for r in rows[e.name][name] if not r["diverged"]]
+    # the mean torque against the drive's own (no compensation, same seed): Te_mean_error is
+    # against the scenario's steady torque, which Condition 2's window (under the shock) is not
+    none = {(e.name, r["seed"]): r for e in entries for r in rows[e.name]["none"]}
+    terr = [abs(r["Te_mean"] - none[e.name, r["seed"]]["Te_mean"])
+            / abs(none[e.name, r["seed"]]["Te_mean"]) * 100.0
+            for e in entries for r in rows[e.name][name]
+            if not r["diverged"] and not none[e.name, r["seed"]]["diverged"]]
     out = {"condition1": mean("condition1"), "perturbed": mean("perturbed"),
            "sensor_offset": mean("sensor_offset"), "condition2": mean("condition2"),
            "heldout_iqm": iqm(red_held) if red_held else math.nan,
@@ -127,7 +133,7 @@ def run_metrics(rows: dict[str, dict[str, list[dict[str, Any]]]], name: str,
         fb = [np.mean([r[f"Fb{j}z_ac_rms"] for j in (1, 2, 3)])
               for e in entries if e.group == group for r in rows[e.name][name]
               if not r["diverged"]]
-        out[group] = float(np.mean(fb)) if fb else math.nan
+        out[f"fb_{group}"] = float(np.mean(fb)) if fb else math.nan
     return out
 
 
@@ -230,12 +236,10 @@ def main(argv: list[str] | None = None) -> int:
     heads = {"condition1": "Condition 1 [%]", "heldout_iqm": "held-out IQM [%]",
              "perturbed": "perturbed [%]", "sensor_offset": "sensor_offset [%]",
              "condition2": "Condition 2 [%]", "score_iqm": "score IQM",
-             "mean_torque_error_pct": "max mean-torque error [%]",
+             "mean_torque_error_pct": "max mean-torque change [%]",
              "wall_s": "training wall [s]",
-             "paper": "bearing z AC RMS, paper [N]", "heldout": "held-out [N]",
-             "condition1_Te_pp_red": "Condition 1 Te p-p [%]"}
-    if bearing:
-        heads["perturbed"] = "perturbed [N]"
+             "fb_paper": "bearing z AC RMS, paper [N]", "fb_heldout": "held-out [N]",
+             "fb_perturbed": "perturbed [N]", "condition1_Te_pp_red": "Condition 1 Te p-p [%]"}
     print()
     print(f"{args.env}, entries of suite {suite.SUITE_VERSION} with training-time evaluation "
           f"seeds {args.eval_seeds}; per design the mean over training seeds "
@@ -249,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
         cells = ["-" if c == "wall_s" else fmt(m[c], m[c], m[c],
                                                3 if c == "score_iqm" or bearing else 1)
                  for c in cols]
-        print(f"| {ref} (classical) | - | " + " | ".join(cells) + " |")
+        kind = "reference" if ref == "none" else "classical"
+        print(f"| {ref} ({kind}) | - | " + " | ".join(cells) + " |")
         table[ref] = m
     for design, names in runs.items():
         cells = []
