@@ -48,7 +48,8 @@ from agents.wrappers import ResidualPolicy  # noqa: E402
 from ieds_gym.evaluation import evaluator, registry, suite  # noqa: E402
 from ieds_gym.evaluation.stats import iqm  # noqa: E402
 
-DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_features")
+DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_features",
+           "residual_sr_fine")
 REFERENCES = ("qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 #: Training-time evaluation seeds (suite.TRAINING_EVAL_SEED_RANGE), disjoint from the lanes'
 #: seeds EVAL_SEED_OFFSET + seed used by the in-training evaluation of seeds 0-2.
@@ -199,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         steps = args.timesteps or cfg.train["total_timesteps"]
         for seed in args.seeds:
             name = f"{design}_s{seed}"
-            run = out / f"{design}_seed{seed}_{steps}"
+            # the config's hash in the name: an edited config trains afresh
+            run = out / f"{design}_seed{seed}_{steps}_{cfg.sha256[:8]}"
             man = run / "manifest.json"
             done = man.is_file() and json.loads(man.read_text()).get("status") == "finished"
             if not done and args.eval_only:

@@ -16,6 +16,9 @@ Usage (a few minutes per agent on the 2-core machine; one training at a time)::
     python benchmarks/train_agents.py --eval-only      # measure the shipped agents
     python benchmarks/train_agents.py --seeds 1 2 --agents ppo_torque_ripple
                                                        # other training seeds, not shipped
+    python benchmarks/train_agents.py --agents ppo_torque_ripple_generalist \
+        --from-run runs/compare_generalisation/TorqueRipple-v1/<design>_seed0_<N>_<sha>
+                                                       # ship seed 0 of the comparison
 """
 
 from __future__ import annotations
@@ -45,9 +48,9 @@ AGENTS = {"ppo_torque_ripple": ("ieds_gym/TorqueRipple-v1", None),
           # shipped seed is seed 0 of the shipped command (the config's first seed), fixed
           # before training, whatever seeds 1 and 2 give
           "ppo_torque_ripple_generalist": ("ieds_gym/TorqueRipple-v1",
-                                           "generalist-residual_sr"),
+                                           "generalist-residual_sr_fine"),
           "ppo_bearing_force_generalist": ("ieds_gym/BearingForce-v1",
-                                           "generalist-residual_sr")}
+                                           "generalist-residual_sr_fine")}
 #: The Condition 1 check recorded in a generalist's policy.json ("check") and reproduced by
 #: tests/test_agents_generalist.py: one training-time evaluation seed.
 CHECK_SEEDS = [10_000]
@@ -167,8 +170,30 @@ def main() -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=None,
                     help="train these seeds into OUT/<name>_seed<S> and measure them; nothing "
                          "is shipped")
+    ap.add_argument("--from-run", default=None, metavar="RUN_DIR",
+                    help="ship the finished run RUN_DIR of the agent's shipped command (e.g. "
+                         "seed 0 of benchmarks/compare_generalisation.py, which trains through "
+                         "the same agents.train.train) instead of training it again; one agent")
     args = ap.parse_args()
     from baselines.policies import make_policy  # scripts may import baselines; agents/ not
+
+    if args.from_run is not None:
+        if len(args.agents) != 1 or args.seeds or args.eval_only:
+            ap.error("--from-run ships one agent: give --agents NAME, without --seeds or "
+                     "--eval-only")
+        name = args.agents[0]
+        env_id, variant = AGENTS[name]
+        man = json.loads((Path(args.from_run) / "manifest.json").read_text())
+        cfg_file = config_path(env_id, variant)
+        if man.get("status") != "finished" or man["config"]["source"] != str(cfg_file):
+            ap.error(f"{args.from_run} is not a finished run of {cfg_file.name}")
+        dest = MODELS / name
+        dest.mkdir(parents=True, exist_ok=True)
+        for f in ("policy.npz", "policy.json"):
+            shutil.copy(Path(args.from_run) / "policy" / f, dest / f)
+        print(f"{name}: shipped from {args.from_run} ({man['command']}); check recorded "
+              f"{record_check(name, env_id)}")
+        args.eval_only = True
 
     runs: dict[str, Path] = {}
     for name in args.agents:

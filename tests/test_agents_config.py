@@ -124,7 +124,7 @@ def test_missing_required_keys_and_non_tables():
 
 def test_file_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"does not exist; the shipped configs are "
-                                          r"\['BearingForce-v1.generalist-residual_sr.toml', "
+                                          r"\['BearingForce-v1.generalist-residual_sr_fine.toml', "
                                           r"'BearingForce-v1.toml', "
                                           r".*'TorqueRipple-v1.toml'\]"):
         load_config(tmp_path / "nope.toml")
@@ -148,7 +148,8 @@ def test_file_errors(tmp_path):
                                           r"\['dq', 'generalist-features', "
                                           r"'generalist-incremental', "
                                           r"'generalist-plain', 'generalist-residual_sr', "
-                                          r"'generalist-residual_sr_features', 'residual'\]"):
+                                          r"'generalist-residual_sr_features', "
+                                          r"'generalist-residual_sr_fine', 'residual'\]"):
         config_path(IDS[0], "fast")
 
 

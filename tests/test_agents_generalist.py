@@ -53,7 +53,8 @@ def _policy(policy_dir) -> object:
 
 def test_there_are_generalist_configs():
     names = {p.name.split(".")[1] for p in GENERALIST_CONFIGS}
-    assert {"generalist-plain", "generalist-residual_sr"} <= names
+    assert {"generalist-plain", "generalist-features", "generalist-incremental",
+            "generalist-residual_sr", "generalist-residual_sr_fine"} <= names
 
 
 @pytest.mark.parametrize("path", GENERALIST_CONFIGS, ids=lambda p: p.name)
