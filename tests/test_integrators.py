@@ -21,7 +21,16 @@ from scipy.integrate import solve_ivp
 from ieds_gym.analysis import metrics
 from ieds_gym.physics import layout as L
 from ieds_gym.physics.control import control_update
-from ieds_gym.physics.integrate import _W_AUX, WORK_SHAPE, check_state, rhs, run_lane, step_period
+from ieds_gym.physics.integrate import (
+    _W_AUX,
+    ROTATE_MAX,
+    WORK_SHAPE,
+    check_state,
+    rhs,
+    rotate,
+    run_lane,
+    step_period,
+)
 from ieds_gym.physics.motor import (
     TANH_SATURATION,
     inv_clarke,
@@ -29,7 +38,7 @@ from ieds_gym.physics.motor import (
     inverter_error_ab,
     smooth_sign,
 )
-from ieds_gym.physics.params import ParameterError, paper_preset
+from ieds_gym.physics.params import ParameterError, multirate_steps, paper_preset
 from ieds_gym.physics.simulator import Simulator
 
 # the paper drive (115 V DC bus) at every speed: at 4500 rpm and 10 N·m it runs in field
@@ -70,8 +79,8 @@ def reference():
 
 @pytest.mark.parametrize("rpm", [1000, 4500])
 def test_multirate_matches_rk4_reference(reference, rpm):
-    """Measured (docs/MODEL.md §9.3): worst errors -0.03 % (lines), -0.11 % (mesh force p-p),
-    -1.2 % (pinion acceleration p-p, 4500 rpm)."""
+    """Measured (docs/MODEL.md §9.3): worst errors -0.11 % (lines), -0.10 % (mesh force p-p),
+    -1.04 % (pinion acceleration p-p, 4500 rpm)."""
     ref = _figures(reference[rpm], rpm)
     got = _figures(_records(rpm, 10e-6, "multirate", 0.25), rpm)
     for k, tol in TOLERANCE.items():
@@ -110,6 +119,40 @@ def test_multirate_second_order():
     errs = [abs(twist(dt, "multirate") - ref) for dt in dts]
     orders = [math.log(errs[i] / errs[i + 1]) / math.log(2) for i in range(2)]
     assert all(1.7 < o < 2.4 for o in orders), (errs, orders)
+
+
+def test_rotate_is_the_angle_addition_to_rounding():
+    """integrate.rotate (Taylor polynomials of the increment) against sin/cos of the sum, over
+    the whole range of increments it takes and angles as large as the mesh phases get."""
+    @njit
+    def both(phis, ds, out):
+        for i in range(phis.shape[0]):
+            s, c = rotate(math.sin(phis[i]), math.cos(phis[i]), ds[i])
+            out[i, 0] = s - math.sin(phis[i] + ds[i])
+            out[i, 1] = c - math.cos(phis[i] + ds[i])
+
+    rng = np.random.default_rng(0)
+    n = 200_000
+    phis = rng.uniform(-3e5, 3e5, n)
+    ds = rng.uniform(-ROTATE_MAX, ROTATE_MAX, n)
+    ds[:4] = [ROTATE_MAX, -ROTATE_MAX, 0.0, 1e-300]
+    phis[: n // 2] = rng.uniform(-4.0, 4.0, n // 2)
+    out = np.zeros((n, 2))
+    both(phis, ds, out)
+    # the reference rounds phi + d before its sin/cos: off by up to ulp(phi) itself
+    assert np.max(np.abs(out[: n // 2])) < 1.5e-15  # |phi + d| < 4.25: ulp 8.9e-16
+    assert np.max(np.abs(out)) < 6e-11  # |phi| up to 3e5: ulp 5.8e-11
+
+
+def test_multirate_steps_per_step_size():
+    """The default dt = 10 us: RK4 steps of 25 us over four Verlet steps of 6.25 us; finer
+    multiples of 10 keep the ratio; dt = 20 us keeps mechanical steps of 10 us (12.5 us would
+    be past Verlet's stability for the stiffest mode)."""
+    assert multirate_steps(10) == (4, 16)
+    assert multirate_steps(20) == (8, 32)
+    assert multirate_steps(5) == (5, 10)
+    assert multirate_steps(4) == (2, 6)
+    assert Simulator(paper_preset()).p[L.P_NSUB_M] == 16
 
 
 def test_unknown_integrator_is_refused():

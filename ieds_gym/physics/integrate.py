@@ -4,13 +4,16 @@ from the instantaneous phase currents.
 
 Two schemes (``layout.INTEGRATORS``, chosen by ``p[P_INTEGRATOR]``):
 
-* ``"multirate"`` (default): the two electrical states take classical RK4 steps of 2 dt (the
-  rotor angle and speed at the stages predicted to second order from the mechanical state at
-  the step start); the 34 mechanical states take three velocity-Verlet steps of 2 dt / 3 per
-  electrical step, with the torque from RK4's third-order dense output of the currents. The
-  mesh damping needs the velocity at the new positions: it reads the predictor v + h a
-  (second order overall). 1.5 mechanical and 2 electrical right-hand sides per dt instead of
-  4 full ones: about twice as fast at the accuracy of RK4 at dt (docs/MODEL.md).
+* ``"multirate"`` (default): the two electrical states take classical RK4 steps of 2.5 dt
+  (the rotor angle and speed at the stages predicted to second order from the mechanical state
+  at the step start); the 34 mechanical states take four velocity-Verlet steps of 0.625 dt per
+  electrical step (``params.multirate_steps``; other ratios where T_s / dt is not a multiple
+  of 10), with the torque from RK4's third-order dense output of the currents. The mesh
+  damping needs the velocity at the new positions: it reads the predictor v + h a (second
+  order overall). The sine and cosine of the stage angles and of the mesh phases are turned
+  by small increments (:func:`rotate`) instead of evaluated. 1.6 mechanical and 1.6
+  electrical right-hand sides per dt instead of 4 full ones: about three times as fast as
+  RK4 at dt, at its accuracy (docs/MODEL.md §9.3).
 * ``"rk4"``: classical RK4 on all 36 states at dt (the reference scheme).
 
 ``rhs`` has the signature of an ODE right-hand side with held inputs, so
@@ -29,7 +32,7 @@ from numba import njit, prange
 
 from . import layout as L
 from .control import control_update, sample_into
-from .drivetrain import mechanical_derivs
+from .drivetrain import mechanical_derivs, mechanical_derivs_at, mesh_sincos
 from .motor import electrical_derivs, torque
 
 # The two period kernels compile with numba's numpy error model: every divisor in the physics is
@@ -46,12 +49,33 @@ N_MECH = 17
 
 
 @njit(**_FAST)
-def _drivetrain(x, te: float, ext, p, dx, aux) -> None:
-    """``drivetrain.mechanical_derivs`` as one compiled function, for the once-per-period
+def _drivetrain(x, te: float, ext, p, dx, aux, s1: float, c1: float, s2: float,
+                c2: float) -> None:
+    """``drivetrain.mechanical_derivs_at`` as one compiled function, for the once-per-period
     evaluations (an inlined copy at each call site multiplies numba's compile time; the hot
     loops keep theirs inlined: a call with array arguments costs far more than the inlining).
     """
-    mechanical_derivs(x, te, ext, p, dx, aux)
+    mechanical_derivs_at(x, te, ext, p, dx, aux, s1, c1, s2, c2)
+
+
+# Largest increment, rad, that :func:`rotate` takes; past it the angle is evaluated directly.
+ROTATE_MAX = 0.25
+
+
+@njit(cache=True, inline="always")
+def rotate(s: float, c: float, d: float) -> tuple[float, float]:
+    """(sin, cos) of phi + d from s = sin phi, c = cos phi and a small increment |d| <=
+    ROTATE_MAX: the angle-addition formulas with sin d and cos d from their Taylor polynomials
+    (to d^11 and d^12; the first omitted terms are below 3e-18 at |d| = 0.25, under the
+    rounding of the result). Written by hand because it runs in the hot loop, where it replaces
+    a sin/cos pair of a large argument (about four times its cost).
+    """
+    d2 = d * d
+    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (
+        1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0) * (1.0 - d2 * (1.0 / 110.0))))))
+    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (
+        1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0) * (1.0 - d2 * (1.0 / 132.0))))))
+    return s * cd + c * sd, c * cd - s * sd
 
 
 @njit(**_FAST)
@@ -122,7 +146,8 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
     # the mesh deflections of the final state (the last evaluation above was a stage)
-    _drivetrain(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, k1, aux)
+    s1, c1, s2, c2 = mesh_sincos(x, p)
+    _drivetrain(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, k1, aux, s1, c1, s2, c2)
     return loss
 
 
@@ -148,9 +173,14 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     pp = p[L.P_POLE_PAIRS]
     b1 = p[L.P_MESH1 + L.M_B]
     b2 = p[L.P_MESH2 + L.M_B]
+    # the sine and cosine of the mesh phases: evaluated here, then advanced by rotation with
+    # each drift (the phase increment z h v is small; reset every period)
+    z1 = p[L.P_MESH1 + L.M_Z]
+    z2 = p[L.P_MESH2 + L.M_Z]
+    sm1, cm1, sm2, cm2 = mesh_sincos(x, p)
     # the period start: records, and the acceleration the first kick uses
     te0 = torque(x[L.X_ID], x[L.X_IQ], p)
-    _drivetrain(x, te0, ext, p, dx, aux)
+    _drivetrain(x, te0, ext, p, dx, aux, sm1, cm1, sm2, cm2)
     aux[L.A_TE] = te0
     for i in range(L.N_AUX):
         aux0[i] = aux[i]
@@ -162,7 +192,8 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     for _ in range(n_e):
         # electrical RK4 step over he with the rotor at its present speed and acceleration;
         # one loop over the four stages (one inlined copy of the right-hand side: compile
-        # time), stages 2 and 3 sharing the mid-step angle
+        # time), stages 2 and 3 sharing the mid-step angle, which like the end angle is the
+        # start angle turned by the predicted increment
         th0 = pp * x[L.X_TH0]
         w0 = pp * x[L.X_OM0]
         a0 = pp * dx[L.X_OM0]
@@ -170,14 +201,19 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
         i_q = x[L.X_IQ]
         kd = 0.0
         kq = 0.0
-        sn = 0.0
-        cs = 1.0
+        s0 = math.sin(th0)
+        c0 = math.cos(th0)
+        sn = s0
+        cs = c0
         for st in range(4):
             tau = 0.0 if st == 0 else (he if st == 3 else 0.5 * he)
-            if st != 2:
-                th = th0 + w0 * tau + 0.5 * a0 * tau * tau
-                sn = math.sin(th)
-                cs = math.cos(th)
+            if st == 1 or st == 3:
+                dth = w0 * tau + 0.5 * a0 * tau * tau
+                if abs(dth) <= ROTATE_MAX:
+                    sn, cs = rotate(s0, c0, dth)
+                else:
+                    sn = math.sin(th0 + dth)
+                    cs = math.cos(th0 + dth)
             kd, kq = electrical_derivs(i_d + tau * kd, i_q + tau * kq, u_a, u_b, sn, cs,
                                        w0 + a0 * tau, p)
             ke[st] = kd
@@ -211,7 +247,15 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
                 vh[L.X_V0 + j] = v
                 x[L.X_U0 + j] += h * v
                 x[L.X_V0 + j] = v + 0.5 * h * a
-            mechanical_derivs(x, torque(i_ds, i_qs, p), ext, p, dx, aux)
+            # the mesh phases moved by z h v with the drift
+            d1 = z1 * h * vh[L.X_OM0 + L.MESH1_P]
+            d2 = z2 * h * vh[L.X_OM0 + L.MESH2_P]
+            if abs(d1) <= ROTATE_MAX and abs(d2) <= ROTATE_MAX:
+                sm1, cm1 = rotate(sm1, cm1, d1)
+                sm2, cm2 = rotate(sm2, cm2, d2)
+            else:
+                sm1, cm1, sm2, cm2 = mesh_sincos(x, p)
+            mechanical_derivs_at(x, torque(i_ds, i_qs, p), ext, p, dx, aux, sm1, cm1, sm2, cm2)
             for j in range(8):
                 x[L.X_OM0 + j] = vh[L.X_OM0 + j] + 0.5 * h * dx[L.X_OM0 + j]
             for j in range(9):

@@ -434,9 +434,16 @@ def substeps(T_s: float, dt: float) -> int:
 
 def multirate_steps(n_sub: int) -> tuple[int, int]:
     """(electrical RK4 steps, mechanical velocity-Verlet steps) per control period of the
-    multirate integrator for n_sub RK4 steps of dt: electrical steps of 2 dt spanning three
-    mechanical steps of 2 dt / 3 (for odd n_sub: dt and two of dt / 2).
+    multirate integrator for n_sub RK4 steps of dt.
+
+    For n_sub a multiple of 10 (dt = 10 us, the default, and finer): electrical steps of
+    2.5 dt spanning four mechanical steps of 0.625 dt. Otherwise electrical steps of 2 dt
+    spanning three of 2 dt / 3 (even n_sub), or of dt spanning two of dt / 2 (odd n_sub: at
+    dt = 20 us the mechanical step of 12.5 us the first rule would give is past the Verlet
+    stability of the stiffest mesh mode). docs/MODEL.md §9.3 gives the accuracy of each.
     """
+    if n_sub % 10 == 0:
+        return 2 * n_sub // 5, 8 * n_sub // 5
     if n_sub % 2 == 0:
         return n_sub // 2, 3 * n_sub // 2
     return n_sub, 2 * n_sub
