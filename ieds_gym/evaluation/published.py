@@ -129,8 +129,9 @@ def check_physics(pub: dict[str, Any], entries: Sequence[SuiteEntry], env_id: st
         if not math.isclose(now, then, rel_tol=PHYSICS_RTOL):
             raise PublishedMismatch(
                 f"the environment's physics differ from the published table's: no "
-                f"compensation on {e.name}, seed {seed}, gives Te p-p = {now:.6g} N·m, the "
-                f"table {then:.6g} N·m; regenerate it ({REGENERATE}) or run the full "
+                f"compensation on {e.name}, seed {seed}, gives Te p-p = {now:.9g} N·m, the "
+                f"table {then:.9g} N·m ({now / then - 1:+.2e} relative, allowed "
+                f"{PHYSICS_RTOL:g}); regenerate it ({REGENERATE}) or run the full "
                 "leaderboard without --against-published")
 
 
