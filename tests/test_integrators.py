@@ -79,8 +79,8 @@ def reference():
 
 @pytest.mark.parametrize("rpm", [1000, 4500])
 def test_multirate_matches_rk4_reference(reference, rpm):
-    """Measured (docs/MODEL.md §9.3): worst errors -0.11 % (lines), -0.10 % (mesh force p-p),
-    -1.04 % (pinion acceleration p-p, 4500 rpm)."""
+    """Measured (docs/MODEL.md §9.3): worst errors -0.04 % (lines), -0.11 % (mesh force p-p),
+    -1.19 % (pinion acceleration p-p, 4500 rpm)."""
     ref = _figures(reference[rpm], rpm)
     got = _figures(_records(rpm, 10e-6, "multirate", 0.25), rpm)
     for k, tol in TOLERANCE.items():
@@ -145,14 +145,12 @@ def test_rotate_is_the_angle_addition_to_rounding():
 
 
 def test_multirate_steps_per_step_size():
-    """The default dt = 10 us: RK4 steps of 25 us over four Verlet steps of 6.25 us; finer
-    multiples of 10 keep the ratio; dt = 20 us keeps mechanical steps of 10 us (12.5 us would
-    be past Verlet's stability for the stiffest mode)."""
-    assert multirate_steps(10) == (4, 16)
-    assert multirate_steps(20) == (8, 32)
+    """The default dt = 10 us: RK4 steps of 20 us over three Verlet steps of 6.67 us; odd
+    T_s / dt (dt = 20 us): steps of dt over two of dt / 2."""
+    assert multirate_steps(10) == (5, 15)
+    assert multirate_steps(20) == (10, 30)
     assert multirate_steps(5) == (5, 10)
-    assert multirate_steps(4) == (2, 6)
-    assert Simulator(paper_preset()).p[L.P_NSUB_M] == 16
+    assert Simulator(paper_preset()).p[L.P_NSUB_M] == 15
 
 
 def test_unknown_integrator_is_refused():

@@ -4,16 +4,15 @@ from the instantaneous phase currents.
 
 Two schemes (``layout.INTEGRATORS``, chosen by ``p[P_INTEGRATOR]``):
 
-* ``"multirate"`` (default): the two electrical states take classical RK4 steps of 2.5 dt
-  (the rotor angle and speed at the stages predicted to second order from the mechanical state
-  at the step start); the 34 mechanical states take four velocity-Verlet steps of 0.625 dt per
-  electrical step (``params.multirate_steps``; other ratios where T_s / dt is not a multiple
-  of 10), with the torque from RK4's third-order dense output of the currents. The mesh
-  damping needs the velocity at the new positions: it reads the predictor v + h a (second
-  order overall). The sine and cosine of the stage angles and of the mesh phases are turned
-  by small increments (:func:`rotate`) instead of evaluated. 1.6 mechanical and 1.6
-  electrical right-hand sides per dt instead of 4 full ones: about three times as fast as
-  RK4 at dt, at its accuracy (docs/MODEL.md §9.3).
+* ``"multirate"`` (default): the two electrical states take classical RK4 steps of 2 dt (the
+  rotor angle and speed at the stages predicted to second order from the mechanical state at
+  the step start); the 34 mechanical states take three velocity-Verlet steps of 2 dt / 3 per
+  electrical step (``params.multirate_steps``), with the torque from RK4's third-order dense
+  output of the currents. The mesh damping needs the velocity at the new positions: it reads
+  the predictor v + h a (second order overall). The sine and cosine of the stage angles and of
+  the mesh phases are turned by small increments (:func:`rotate`) instead of evaluated.
+  1.5 mechanical and 2 electrical right-hand sides per dt instead of 4 full ones: about 2.7
+  times as fast as RK4 at dt, at its accuracy (docs/MODEL.md §9.3).
 * ``"rk4"``: classical RK4 on all 36 states at dt (the reference scheme).
 
 ``rhs`` has the signature of an ODE right-hand side with held inputs, so

@@ -276,7 +276,7 @@ P_NC2 = PARAMS.add("n_coast2", "-", "coast-flank line of action of stage 2", 3)
 N_PARAMS = PARAMS.size
 
 # Integration schemes (IEDSParams.lower(integrator=...), Simulator(integrator=...)): the
-# multirate default (electrical RK4 at 2.5 dt, mechanics velocity Verlet at 0.625 dt) and the
+# multirate default (electrical RK4 at 2 dt, mechanics velocity Verlet at 2 dt / 3) and the
 # monolithic RK4 on all 36 states at dt (the reference).
 INTEGRATORS = {"multirate": 0, "rk4": 1}
 I_MULTIRATE, I_RK4 = INTEGRATORS["multirate"], INTEGRATORS["rk4"]

@@ -434,16 +434,14 @@ def substeps(T_s: float, dt: float) -> int:
 
 def multirate_steps(n_sub: int) -> tuple[int, int]:
     """(electrical RK4 steps, mechanical velocity-Verlet steps) per control period of the
-    multirate integrator for n_sub RK4 steps of dt.
+    multirate integrator for n_sub RK4 steps of dt: electrical steps of 2 dt spanning three
+    mechanical steps of 2 dt / 3 (for odd n_sub: dt and two of dt / 2).
 
-    For n_sub a multiple of 10 (dt = 10 us, the default, and finer): electrical steps of
-    2.5 dt spanning four mechanical steps of 0.625 dt. Otherwise electrical steps of 2 dt
-    spanning three of 2 dt / 3 (even n_sub), or of dt spanning two of dt / 2 (odd n_sub: at
-    dt = 20 us the mechanical step of 12.5 us the first rule would give is past the Verlet
-    stability of the stiffest mesh mode). docs/MODEL.md §9.3 gives the accuracy of each.
+    Electrical steps of 2.5 dt over four mechanical steps of 0.625 dt are 7 % faster and
+    within the accuracy budget at 10 N·m, but at the rated point (4775 rpm, 30 N·m, deep field
+    weakening) their 12 f_s line is 0.63 % off the ``solve_ivp`` reference, against 0.03 %
+    here (docs/MODEL.md §9.3).
     """
-    if n_sub % 10 == 0:
-        return 2 * n_sub // 5, 8 * n_sub // 5
     if n_sub % 2 == 0:
         return n_sub // 2, 3 * n_sub // 2
     return n_sub, 2 * n_sub

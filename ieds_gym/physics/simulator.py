@@ -150,8 +150,8 @@ class Simulator:
         params: drive parameters.
         dt: integration step, s (default 10 us; must divide the 100 us control period and lie
             in RK4's stability region: 20 us is the coarsest accepted for the paper drivetrain).
-        integrator: ``"multirate"`` (default: electrical RK4 at 2.5 dt, mechanics
-            velocity Verlet at 0.625 dt) or ``"rk4"`` (monolithic RK4 on all states at dt), see
+        integrator: ``"multirate"`` (default: electrical RK4 at 2 dt, mechanics velocity
+            Verlet at 2 dt / 3) or ``"rk4"`` (monolithic RK4 on all states at dt), see
             :mod:`ieds_gym.physics.integrate`.
     """
 
