@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import tomllib
 
 import pytest
@@ -144,12 +145,12 @@ def test_file_errors(tmp_path):
         load_config(config_path(IDS[0]), env_id=IDS[1])
     with pytest.raises(ConfigError, match=r"env id 'x' is unknown"):
         config_path("x")
+    # the message lists every variant file of the id, sorted (the shipped ones among them)
+    variants = sorted(p.name.split(".", 1)[1].removesuffix(".toml")
+                      for p in CONFIG_DIR.glob("TorqueRipple-v1.*.toml"))
+    assert {"dq", "residual", "generalist-residual_sr_fine"} <= set(variants)
     with pytest.raises(ConfigError, match=r"no config variant 'fast'.*shipped variants: "
-                                          r"\['dq', 'generalist-features', "
-                                          r"'generalist-incremental', "
-                                          r"'generalist-plain', 'generalist-residual_sr', "
-                                          r"'generalist-residual_sr_features', "
-                                          r"'generalist-residual_sr_fine', 'residual'\]"):
+                                          + re.escape(repr(variants))):
         config_path(IDS[0], "fast")
 
 
