@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numba
 import numpy as np
 from numba.core import caching
@@ -16,6 +18,11 @@ def _locator(func):
 
 
 def test_our_kernels_use_the_keyed_directory_and_other_code_is_left_alone(tmp_path):
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        # the user chose a directory: it wins for our kernels too, and is left as it was
+        assert numba.config.CACHE_DIR == os.environ["NUMBA_CACHE_DIR"]
+        assert type(_locator(integrate.step_period)).__name__ != "KeyedCacheLocator"
+        return
     assert not numba.config.CACHE_DIR  # the process-wide setting is untouched
     keyed = _numba_cache.cache_dir()
     assert keyed is not None and keyed.name.startswith("numba-")
