@@ -48,9 +48,9 @@ AGENTS = {"ppo_torque_ripple": ("ieds_gym/TorqueRipple-v1", None),
           # shipped seed is seed 0 of the shipped command (the config's first seed), fixed
           # before training, whatever seeds 1 and 2 give
           "ppo_torque_ripple_generalist": ("ieds_gym/TorqueRipple-v1",
-                                           "generalist-residual_sr_fine"),
+                                           "generalist-residual_sr_long"),
           "ppo_bearing_force_generalist": ("ieds_gym/BearingForce-v1",
-                                           "generalist-residual_sr_fine")}
+                                           "generalist-residual_sr_long")}
 #: The Condition 1 check recorded in a generalist's policy.json ("check") and reproduced by
 #: tests/test_agents_generalist.py: one training-time evaluation seed.
 CHECK_SEEDS = [10_000]

@@ -124,10 +124,10 @@ def test_missing_required_keys_and_non_tables():
 
 
 def test_file_errors(tmp_path):
+    shipped = sorted(p.name for p in CONFIG_DIR.glob("*.toml"))
+    assert {"BearingForce-v1.toml", "TorqueRipple-v1.toml"} <= set(shipped)
     with pytest.raises(ConfigError, match=r"does not exist; the shipped configs are "
-                                          r"\['BearingForce-v1.generalist-residual_sr_fine.toml', "
-                                          r"'BearingForce-v1.toml', "
-                                          r".*'TorqueRipple-v1.toml'\]"):
+                                          + re.escape(repr(shipped))):
         load_config(tmp_path / "nope.toml")
     bad = tmp_path / "TorqueRipple-v1.toml"
     bad.write_text("[ppo\nn_steps = 3\n")
