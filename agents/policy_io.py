@@ -53,8 +53,10 @@ FORMAT_VERSION = 1
 WEIGHTS_FILE = "policy.npz"
 CONFIG_FILE = "policy.json"
 ACTIVATIONS = ("tanh", "relu")
-#: The env arguments a policy's evaluation env must share with its training env.
-INTERFACE_KEYS = ("observation", "action_mode", "action_period", "max_voltage", "dt")
+#: The env arguments a policy's evaluation env must share with its training env
+#: (``increment_scale``: what one unit of a harmonic_incremental action changes).
+INTERFACE_KEYS = ("observation", "action_mode", "action_period", "max_voltage",
+                  "increment_scale", "dt")
 
 
 class PolicyLoadError(ValueError):
@@ -240,7 +242,7 @@ class AgentPolicy:
     def interface_kwargs(self) -> dict[str, Any]:
         """The env arguments an evaluation env must share with the training env for the
         observations and actions to mean the same (observation, action mode, action period,
-        max voltage, dt); the scenario and episode length are free."""
+        max voltage, increment scale, dt); the scenario and episode length are free."""
         kw = self.config["env_kwargs"]
         return {k: kw[k] for k in INTERFACE_KEYS if k in kw}
 

@@ -68,6 +68,18 @@ def exported(tmp_path_factory):
     return model, vn, d
 
 
+def test_interface_kwargs_carry_what_the_actions_mean_and_not_the_task(exported, tmp_path):
+    """An incremental policy's step size travels with it to evaluation; the scenario does not."""
+    _, _, d = exported
+    cfg = json.loads((d / "policy.json").read_text())
+    cfg["env_kwargs"].update(increment_scale=0.05, scenario="random", episode_duration=0.2)
+    shutil.copy(d / "policy.npz", tmp_path / "policy.npz")
+    (tmp_path / "policy.json").write_text(json.dumps(cfg))
+    kw = load_policy(tmp_path).interface_kwargs
+    assert kw["increment_scale"] == 0.05 and kw["action_mode"] == "harmonic"
+    assert "scenario" not in kw and "episode_duration" not in kw
+
+
 # ------------------------------------------------------------------- round trip ---
 def test_round_trip_equals_sb3_deterministic_action(exported):
     model, vn, d = exported
