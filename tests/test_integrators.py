@@ -30,6 +30,7 @@ from ieds_gym.physics.integrate import (
     rotate,
     run_lane,
     step_period,
+    turn,
 )
 from ieds_gym.physics.motor import (
     TANH_SATURATION,
@@ -142,6 +143,22 @@ def test_rotate_is_the_angle_addition_to_rounding():
     # the reference rounds phi + d before its sin/cos: off by up to ulp(phi) itself
     assert np.max(np.abs(out[: n // 2])) < 1.5e-15  # |phi + d| < 4.25: ulp 8.9e-16
     assert np.max(np.abs(out)) < 6e-11  # |phi| up to 3e5: ulp 5.8e-11
+
+
+def test_turn_rotates_small_increments_and_evaluates_large_ones():
+    """integrate.turn: rotate() up to ROTATE_MAX, the angle's own sin/cos beyond."""
+    @njit
+    def both(phi, d):
+        s, c = turn(math.sin(phi), math.cos(phi), d, phi + d)
+        r = rotate(math.sin(phi), math.cos(phi), d)
+        return s, c, r[0], r[1]
+
+    for d in (0.1, -ROTATE_MAX):
+        s, c, rs, rc = both(1.3, d)
+        assert (s, c) == (rs, rc)
+    for d in (np.nextafter(ROTATE_MAX, 1.0), -2.0, 40.0):
+        s, c, _, _ = both(1.3, d)
+        assert (s, c) == (math.sin(1.3 + d), math.cos(1.3 + d))
 
 
 def test_multirate_steps_per_step_size():

@@ -23,12 +23,6 @@ def _plt() -> Any:
     return plt
 
 
-def _ticker() -> Any:
-    import matplotlib.ticker
-
-    return matplotlib.ticker
-
-
 def _window(result: SimulationResult) -> slice:
     """The summary's metric window (whole electrical periods), else from the settle time."""
     sc = result.scenario
@@ -79,7 +73,9 @@ def _time_and_spectrum(ax_t, ax_f, t, ys, labels, unit, fmax=1000.0, t_span=0.1,
     ax_f.set_ylabel(f"amplitude [{unit}]")
     ax_f.set_yscale("log")  # gear-mesh lines sit decades below the current harmonics
     # no minor ticks on the decades: building them was a third of the figures' cost
-    ax_f.yaxis.set_minor_locator(_ticker().NullLocator())
+    from matplotlib.ticker import NullLocator  # matplotlib is loaded by now (_plt)
+
+    ax_f.yaxis.set_minor_locator(NullLocator())
     top = ax_f.get_ylim()[1]
     ax_f.set_ylim(top * 1e-5, top * 2)
     if markers:

@@ -57,7 +57,7 @@ def _drivetrain(x, te: float, ext, p, dx, aux, s1: float, c1: float, s2: float,
     mechanical_derivs_at(x, te, ext, p, dx, aux, s1, c1, s2, c2)
 
 
-# Largest increment, rad, that :func:`rotate` takes; past it the angle is evaluated directly.
+# Largest increment, rad, that :func:`turn` rotates by; past it the angle is evaluated.
 ROTATE_MAX = 0.25
 
 
@@ -75,6 +75,16 @@ def rotate(s: float, c: float, d: float) -> tuple[float, float]:
     cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (
         1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0) * (1.0 - d2 * (1.0 / 132.0))))))
     return s * cd + c * sd, c * cd - s * sd
+
+
+@njit(cache=True, inline="always")
+def turn(s: float, c: float, d: float, phi: float) -> tuple[float, float]:
+    """(sin, cos) of ``phi``, the angle whose sine and cosine were s and c before it moved by
+    d: :func:`rotate` for |d| <= ROTATE_MAX, else evaluated from ``phi`` itself.
+    """
+    if abs(d) <= ROTATE_MAX:
+        return rotate(s, c, d)
+    return math.sin(phi), math.cos(phi)
 
 
 @njit(**_FAST)
@@ -208,11 +218,7 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
             tau = 0.0 if st == 0 else (he if st == 3 else 0.5 * he)
             if st == 1 or st == 3:
                 dth = w0 * tau + 0.5 * a0 * tau * tau
-                if abs(dth) <= ROTATE_MAX:
-                    sn, cs = rotate(s0, c0, dth)
-                else:
-                    sn = math.sin(th0 + dth)
-                    cs = math.cos(th0 + dth)
+                sn, cs = turn(s0, c0, dth, th0 + dth)
             kd, kq = electrical_derivs(i_d + tau * kd, i_q + tau * kq, u_a, u_b, sn, cs,
                                        w0 + a0 * tau, p)
             ke[st] = kd
@@ -247,13 +253,10 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
                 x[L.X_U0 + j] += h * v
                 x[L.X_V0 + j] = v + 0.5 * h * a
             # the mesh phases moved by z h v with the drift
-            d1 = z1 * h * vh[L.X_OM0 + L.MESH1_P]
-            d2 = z2 * h * vh[L.X_OM0 + L.MESH2_P]
-            if abs(d1) <= ROTATE_MAX and abs(d2) <= ROTATE_MAX:
-                sm1, cm1 = rotate(sm1, cm1, d1)
-                sm2, cm2 = rotate(sm2, cm2, d2)
-            else:
-                sm1, cm1, sm2, cm2 = mesh_sincos(x, p)
+            sm1, cm1 = turn(sm1, cm1, z1 * h * vh[L.X_OM0 + L.MESH1_P],
+                            z1 * x[L.X_TH0 + L.MESH1_P])
+            sm2, cm2 = turn(sm2, cm2, z2 * h * vh[L.X_OM0 + L.MESH2_P],
+                            z2 * x[L.X_TH0 + L.MESH2_P])
             mechanical_derivs_at(x, torque(i_ds, i_qs, p), ext, p, dx, aux, sm1, cm1, sm2, cm2)
             for j in range(8):
                 x[L.X_OM0 + j] = vh[L.X_OM0 + j] + 0.5 * h * dx[L.X_OM0 + j]
