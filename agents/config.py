@@ -31,7 +31,12 @@ File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                    # (learning_rate decays linearly to 0 over the run)
     [train]        # n_envs, total_timesteps, seeds, eval_freq, n_eval_episodes,
                    # checkpoint_freq, export, torch_threads
-    [vec_normalize]
+    [vec_normalize] # enabled, norm_obs, norm_reward, clip_obs, clip_reward, epsilon,
+                   # relative_window (0: off; N: each lane's reward divided by a level of
+                   # its |reward| in the episode, the running mean over N steps or its lowest
+                   # value, relative_mode = "mean" | "floor", to relative_power in (0, 1],
+                   # the level capped at relative_cap (0: no cap), before VecNormalize:
+                   # agents.wrappers.RelativeRewardVecEnvWrapper)
     [residual]     # enabled, base (name of the base policy the caller passes), gain
 """
 
@@ -159,6 +164,10 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "clip_obs": _Key((float, int), 0.0, None, lo_open=True),
         "clip_reward": _Key((float, int), 0.0, None, lo_open=True),
         "epsilon": _Key((float, int), 0.0, 1.0, lo_open=True),
+        "relative_window": _Key((int,), 0, 10_000_000),
+        "relative_mode": _Key((str,), choices=("mean", "floor")),
+        "relative_power": _Key((float, int), 0.0, 1.0, lo_open=True),
+        "relative_cap": _Key((float, int), 0.0, 1e12),
     },
     "residual": {
         "enabled": _Key((bool,)),
@@ -177,7 +186,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "train": {"n_envs": 8, "total_timesteps": 100_000, "seeds": [0], "eval_freq": 10_000,
               "n_eval_episodes": 1, "checkpoint_freq": 0, "export": "best", "torch_threads": 1},
     "vec_normalize": {"enabled": True, "norm_obs": True, "norm_reward": True,
-                      "clip_obs": 10.0, "clip_reward": 10.0, "epsilon": 1e-8},
+                      "clip_obs": 10.0, "clip_reward": 10.0, "epsilon": 1e-8,
+                      "relative_window": 0, "relative_mode": "mean",
+                      "relative_power": 1.0, "relative_cap": 0.0},
     "residual": {"enabled": False, "base": "qpmr_ffhc", "gain": 0.2},
 }
 #: ``tune``: the search space of ``ieds-gym tune`` (validated by :mod:`agents.tune`; training

@@ -423,7 +423,8 @@ def final_evaluation(policy: Any, env_kwargs: dict[str, Any], env_id: str, scena
 # ----------------------------------------------------------------------- building ---
 def make_training_env(cfg: AgentConfig, n_envs: int, *, evaluation: bool = False,
                       base_policy: Any = None) -> Any:
-    """The SB3 VecEnv of a config: adapter -> [residual] -> VecMonitor -> [VecNormalize].
+    """The SB3 VecEnv of a config: adapter -> [residual] -> [relative reward] -> VecMonitor ->
+    [VecNormalize].
 
     :param cfg: the config.
     :param n_envs: lanes.
@@ -434,15 +435,19 @@ def make_training_env(cfg: AgentConfig, n_envs: int, *, evaluation: bool = False
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from .sb3_vec_env import make_sb3_vec_env
-    from .wrappers import ResidualVecEnvWrapper
+    from .wrappers import RelativeRewardVecEnvWrapper, ResidualVecEnvWrapper
 
     kw = cfg.env_kwargs(evaluation)
     venv: Any = make_sb3_vec_env(cfg.env_id, num_envs=n_envs, full_info=False, **kw)
     if cfg.residual["enabled"]:
         venv = ResidualVecEnvWrapper(venv, base_policy or residual_base(cfg),
                                      cfg.residual["gain"])
-    venv = VecMonitor(venv)
     vn = cfg.vec_normalize
+    if vn["relative_window"] > 0:
+        venv = RelativeRewardVecEnvWrapper(venv, vn["relative_window"], vn["relative_mode"],
+                                           vn["relative_power"], vn["relative_cap"],
+                                           vn["epsilon"])
+    venv = VecMonitor(venv)
     if vn["enabled"]:
         venv = VecNormalize(venv, training=not evaluation, norm_obs=vn["norm_obs"],
                             norm_reward=vn["norm_reward"] and not evaluation,

@@ -32,6 +32,7 @@ normalised one.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol
 
 import gymnasium as gym
@@ -40,8 +41,9 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-__all__ = ["DEFAULT_RESIDUAL_GAIN", "PredictPolicy", "ResidualActionWrapper",
-           "ResidualPolicy", "ResidualVecEnvWrapper", "base_observation", "combine_actions"]
+__all__ = ["DEFAULT_RESIDUAL_GAIN", "PredictPolicy", "RelativeRewardVecEnvWrapper",
+           "ResidualActionWrapper", "ResidualPolicy", "ResidualVecEnvWrapper",
+           "base_observation", "combine_actions"]
 
 #: Default scale of the agent's action in the residual mode (fraction of max_voltage).
 DEFAULT_RESIDUAL_GAIN = 0.2
@@ -205,6 +207,101 @@ class ResidualVecEnvWrapper(VecEnvWrapper):
         self._obs = np.asarray(obs)
         self._start = np.asarray(dones, bool).copy()
         return obs, rewards, dones, infos
+
+
+class RelativeRewardVecEnvWrapper(VecEnvWrapper):
+    """Each lane's reward relative to its own level: a reward normalised per drive.
+
+    The ripple terms are squares of physical deviations, so a drive at 4000 rpm and 30 N·m,
+    whose bearing force is mostly the uncontrollable mesh content (20 N), weighs a hundred
+    times a perturbed drive at 1000 rpm (1.6 N) in the return, and ``VecNormalize``'s single
+    scale cannot tell them apart. This wrapper divides lane i's reward by a level of its own
+    ``|reward|`` in the current episode, so that every drive's return measures its *relative*
+    improvement::
+
+        r'_t = r_t / (min(L_{t-1}, cap) + eps)^power      (L_{-1} = |r_0|)
+
+    ``mode`` picks the level ``L``, from the running mean
+    ``m_t = m_{t-1} + (|r_t| - m_{t-1}) / min(n_t, window)`` (``n_t``: steps so far in the
+    episode; the plain mean over the first ``window`` steps):
+
+    * ``"mean"``: ``L = m``. A load shock raises the level with the force, so the shock's
+      steps count about as much as the quiet ones.
+    * ``"floor"``: ``L`` = the lowest ``m`` of the episode once ``window`` steps have passed
+      (``m`` itself before): the drive's quiet level. Within an episode the reward keeps its
+      absolute shape (a shock weighs what it weighs in the raw reward); across drives it is
+      normalised.
+
+    ``power`` in (0, 1] sets how far: 1 makes every drive count by its relative improvement,
+    0.5 halfway between that and the raw reward (in the logarithm of the weights).
+
+    ``cap`` > 0 bounds the level from above: drives louder than it keep the raw reward's
+    weights among themselves (divided by one constant), only the quieter ones are raised to
+    their relative scale; 0 means no cap.
+
+    Over the PPO horizon (``1 / (1 - gamma)`` steps, shorter than ``window``) the level is
+    nearly constant, so the advantage ranks actions as the raw reward does, with a per-drive
+    scale. Training only: evaluation reads physical metrics, never the reward. Put it inside
+    ``VecMonitor`` / ``VecNormalize`` (the monitor then reports the relative return).
+
+    :param venv: the SB3 VecEnv.
+    :param window: steps of the running mean, >= 1.
+    :param mode: "mean" or "floor".
+    :param power: exponent of the level, in (0, 1].
+    :param cap: upper bound of the level, >= 0 (0: none).
+    :param epsilon: added to the level, > 0.
+    """
+
+    MODES = ("mean", "floor")
+
+    def __init__(self, venv: VecEnv, window: int, mode: str = "mean", power: float = 1.0,
+                 cap: float = 0.0, epsilon: float = 1e-8):
+        if not (isinstance(window, int | np.integer) and window >= 1):
+            raise ValueError(f"window = {window!r} is not allowed; allowed: an integer >= 1")
+        if mode not in self.MODES:
+            raise ValueError(f"mode = {mode!r} is not allowed; allowed: {list(self.MODES)}")
+        if not (0 < power <= 1):
+            raise ValueError(f"power = {power!r} is not allowed; allowed: (0, 1]")
+        if not (cap >= 0 and math.isfinite(cap)):
+            raise ValueError(f"cap = {cap!r} is not allowed; allowed: a finite number >= 0")
+        if not (epsilon > 0):
+            raise ValueError(f"epsilon = {epsilon!r} is not allowed; allowed: > 0")
+        super().__init__(venv)
+        self.cap = float(cap) if cap > 0 else math.inf
+        self.window = int(window)
+        self.mode = mode
+        self.power = float(power)
+        self.epsilon = float(epsilon)
+        self._mean = np.zeros(venv.num_envs)
+        self._level = np.zeros(venv.num_envs)
+        self._n = np.zeros(venv.num_envs, np.int64)
+
+    def reset(self) -> VecEnvObs:
+        self._mean[:] = 0.0
+        self._level[:] = 0.0
+        self._n[:] = 0
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        r = np.asarray(rewards, np.float64)
+        mag = np.abs(r)
+        first = self._n == 0
+        level = np.minimum(np.where(first, mag, self._level), self.cap)
+        out = r / (level + self.epsilon) ** self.power
+        prev = np.where(first, mag, self._mean)
+        self._n += 1
+        self._mean = prev + (mag - prev) / np.minimum(self._n, self.window)
+        if self.mode == "mean":
+            self._level = self._mean.copy()
+        else:
+            self._level = np.where(self._n <= self.window, self._mean,
+                                   np.minimum(self._level, self._mean))
+        done = np.asarray(dones, bool)
+        self._mean[done] = 0.0
+        self._level[done] = 0.0
+        self._n[done] = 0
+        return obs, out.astype(np.float32), dones, infos
 
 
 class ResidualPolicy:

@@ -95,6 +95,11 @@ def _with(section: str | None, key: str, value) -> dict:
                                 r"\['best', 'final'\]"),
     ("vec_normalize", "clip_obs", 0, r"clip_obs = 0 is out of range; allowed.*\(0, inf\)"),
     ("vec_normalize", "norm_obs", 1, r"norm_obs = 1 has the wrong type; allowed: true/false"),
+    ("vec_normalize", "relative_mode", "median", r"relative_mode = 'median' is not allowed; "
+                                                 r"allowed: one of \['mean', 'floor'\]"),
+    ("vec_normalize", "relative_power", 0.0, r"relative_power = 0.0 is out of range; allowed.*"
+                                             r"\(0, 1\]"),
+    ("vec_normalize", "relative_window", -1, r"relative_window = -1 is out of range"),
     ("residual", "gain", 2.0, r"\[residual\] gain = 2.0 is out of range"),
     ("env", "reward_mode", "bearing_force", r"unknown key\(s\) \['reward_mode'\] in \[env\].*"
                                             r"reward_mode comes from env_id"),

@@ -23,6 +23,7 @@ from agents.policy_io import (
 from agents.sb3_vec_env import make_sb3_vec_env
 from agents.wrappers import (
     DEFAULT_RESIDUAL_GAIN,
+    RelativeRewardVecEnvWrapper,
     ResidualActionWrapper,
     ResidualPolicy,
     ResidualVecEnvWrapper,
@@ -296,6 +297,62 @@ def test_residual_vec_env_wrapper_adds_gain_times_agent_and_resets_base_state():
             assert base.starts[-1].all()
         else:
             assert not base.starts[-1].any()
+
+
+@pytest.mark.parametrize(("mode", "power", "cap"), [("mean", 1.0, 0.0), ("floor", 1.0, 0.0),
+                                                    ("floor", 0.5, 0.0), ("floor", 1.0, 0.1)])
+def test_relative_reward_divides_by_the_lanes_level_and_restarts_each_episode(mode, power, cap):
+    kw = dict(episode_duration=0.0008)  # 8 steps per episode
+    window = 3
+    venv = RelativeRewardVecEnvWrapper(make_sb3_vec_env(IDS[0], num_envs=2, **kw), window, mode,
+                                       power, cap)
+    ref = make_sb3_vec_env(IDS[0], num_envs=2, **kw)
+    venv.reset(), ref.reset()
+    rng = np.random.default_rng(1)
+    history: list[list[float]] = [[], []]  # |r| of each lane's current episode
+    floors_used = capped = 0
+    for _ in range(20):
+        a = rng.uniform(-1, 1, (2, 2)).astype(np.float32)
+        _, r, d, _ = venv.step(a)
+        _, r_ref, d_ref, _ = ref.step(a)
+        np.testing.assert_array_equal(d, d_ref)
+        for i in range(2):
+            h = history[i]
+            # the level before this step, written out from its definition
+            level = abs(float(r_ref[i]))
+            if h:
+                means = [h[0]]
+                for n, x in enumerate(h[1:], start=2):
+                    means.append(means[-1] + (x - means[-1]) / min(n, window))
+                level = means[-1]
+                if mode == "floor" and len(h) > window:
+                    level = min(means[window - 1:])
+                    floors_used += level < means[-1]
+            if cap and level > cap:
+                level, capped = cap, capped + 1
+            assert r[i] == pytest.approx(r_ref[i] / (level + 1e-8) ** power, rel=1e-5)
+            h.append(abs(float(r_ref[i])))
+            if d[i]:
+                h.clear()
+        assert np.all(r <= 0)
+    # two autoresets (after steps 8 and 16): the wrapper's count restarted with each episode
+    assert [len(h) for h in history] == [4, 4]
+    np.testing.assert_array_equal(venv._n, [4, 4])
+    assert (floors_used > 0) == (mode == "floor")
+    assert (capped > 0) == (cap > 0)
+
+
+def test_relative_reward_refuses_bad_arguments():
+    with pytest.raises(ValueError, match=r"window = 0 is not allowed; allowed: an integer >= 1"):
+        RelativeRewardVecEnvWrapper(make_sb3_vec_env(IDS[0]), 0)
+    with pytest.raises(ValueError, match=r"mode = 'max' is not allowed; allowed: \['mean', "):
+        RelativeRewardVecEnvWrapper(make_sb3_vec_env(IDS[0]), 5, "max")
+    with pytest.raises(ValueError, match=r"power = 0 is not allowed; allowed: \(0, 1\]"):
+        RelativeRewardVecEnvWrapper(make_sb3_vec_env(IDS[0]), 5, power=0)
+    with pytest.raises(ValueError, match=r"cap = -1.0 is not allowed; allowed: a finite number"):
+        RelativeRewardVecEnvWrapper(make_sb3_vec_env(IDS[0]), 5, cap=-1.0)
+    with pytest.raises(ValueError, match=r"epsilon = 0.0 is not allowed"):
+        RelativeRewardVecEnvWrapper(make_sb3_vec_env(IDS[0]), 5, epsilon=0.0)
 
 
 def test_residual_action_wrapper_single_env():
