@@ -142,3 +142,36 @@ def test_a_readme_figure_equals_the_leaderboard_cell_of_the_same_run():
     assert row["Te_line_6f_s"] == s["lines"]["6f_s"]["amplitude"]
     assert row["Fb2z_ac_rms"] == s["F_bearing"]["shaft2_z"]["ac_rms"]
     assert {k: row[k] for k in leaderboard_row(s)} == leaderboard_row(s)
+
+
+def test_bearing_force_per_group_is_the_iqm_of_the_shaft_mean_over_entry_and_seed():
+    from ieds_gym.evaluation.report import aggregate, markdown
+    from ieds_gym.evaluation.stats import iqm_ci
+
+    entries = [TINY, SuiteEntry("tiny_op", condition1(), NUISANCE, group="heldout"),
+               SuiteEntry("tiny_op2", condition1(), NUISANCE, group="heldout")]
+    rng = np.random.default_rng(0)
+
+    def row(seed):
+        f = rng.uniform(1.0, 9.0, 3)
+        return {"seed": seed, "diverged": False, "reason": None, "Fb1z_ac_rms": f[0],
+                "Fb2z_ac_rms": f[1], "Fb3z_ac_rms": f[2]}
+
+    pols = [PolicySpec("a", ZeroPolicy, kind="classical"), PolicySpec("b", ZeroPolicy)]
+    per_entry = {e.name: {p.name: [row(s) for s in (1, 2, 3)] for p in pols} for e in entries}
+    per_entry["tiny_op2"]["b"][1] = {"seed": 2, "diverged": True, "reason": "diverged"}
+    res = aggregate(per_entry, pols, entries, [1, 2, 3], "ieds_gym/TorqueRipple-v1")
+    for o in res["overall"]:
+        for group in ("paper", "heldout"):
+            cells = [[np.mean([r[f"Fb{j}z_ac_rms"] for j in (1, 2, 3)])
+                      for r in per_entry[e.name][o["policy"]] if not r["diverged"]]
+                     for e in entries if e.group == group]
+            want = iqm_ci(cells)
+            got = (o[f"bearing_z_{group}_iqm"], o[f"bearing_z_{group}_ci95_low"],
+                   o[f"bearing_z_{group}_ci95_high"])
+            assert got == pytest.approx(want)
+        assert "bearing_z_perturbed_iqm" not in o  # no perturbed entry in this suite
+    md = markdown(res, entries)
+    assert "## Bearing z-force AC RMS per group [N]" in md
+    a = next(o for o in res["overall"] if o["policy"] == "a")
+    assert f"| a | classical | - | {a['bearing_z_paper_iqm']:.3f} [" in md

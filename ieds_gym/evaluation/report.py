@@ -20,6 +20,8 @@ from .stats import iqm_ci, mean_ci
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 
 ENV_ID = "ieds_gym/TorqueRipple-v1"
+#: The suite's groups, in the order of the bearing-force table.
+GROUPS = ("paper", "heldout", "perturbed")
 
 
 #: What one (policy, entry) cell returns: per-seed metric rows and the first lane's
@@ -169,6 +171,13 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
         if any(red):
             row["reduction_iqm"], row["reduction_ci95_low"], row["reduction_ci95_high"] = \
                 iqm_ci(red)
+        for group in GROUPS:
+            fbz = [[bearing_z(r) for r in per_entry[e.name][spec.name] if not r["diverged"]
+                    and bearing_z(r) is not None] for e in entries if e.group == group]
+            if any(fbz):
+                key = f"bearing_z_{group}"
+                row[f"{key}_iqm"], row[f"{key}_ci95_low"], row[f"{key}_ci95_high"] = \
+                    iqm_ci(fbz)
         overall.append(row)
     failed = [{"policy": spec.name, "scenario": e.name, "reason": rows[0]["reason"]}
               for e in entries for spec in policies
@@ -177,6 +186,14 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
             "seeds": [int(s) for s in seeds], "entries": [e.name for e in entries],
             "machine": platform.platform(), "python": platform.python_version()}
     return {"meta": meta, "records": records, "overall": overall, "failed": failed}
+
+
+def bearing_z(row: dict[str, Any]) -> float | None:
+    """A lane's bearing z-force AC RMS, the mean of shafts 1-3 (N); None without them."""
+    vals = [row.get(f"Fb{j}z_ac_rms") for j in (1, 2, 3)]
+    if any(v is None or not np.isfinite(v) for v in vals):
+        return None
+    return float(np.mean(vals))
 
 
 def _fmt(rec: dict[str, Any] | None, digits: int = 2) -> str:
@@ -232,6 +249,17 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
                   "metrics)", "", "| policy | entry | reason |", "|---|---|---|"]
         lines += [f"| {f['policy']} | {f['scenario']} | {f['reason']} |"
                   for f in result["failed"]]
+    have = [o for o in ranked if any(f"bearing_z_{g}_iqm" in o for g in GROUPS)]
+    if have:
+        lines += ["", "## Bearing z-force AC RMS per group [N] (mean of shafts 1-3; IQM over "
+                  "the group's entries and seeds [95 % stratified bootstrap CI]; lower is "
+                  "better)", "", "| policy | kind | trained on | " + " | ".join(GROUPS) + " |",
+                  "|---" * (len(GROUPS) + 3) + "|"]
+        for o in have:
+            cells = [f"{o[k + '_iqm']:.3f} [{o[k + '_ci95_low']:.3f}, {o[k + '_ci95_high']:.3f}]"
+                     if k + "_iqm" in o else "-" for k in (f"bearing_z_{g}" for g in GROUPS)]
+            lines.append(f"| {o['policy']} | {o['kind']} | "
+                         f"{trained_on_label(o.get('trained_on'))} | " + " | ".join(cells) + " |")
     lines += ["", "## Te peak-to-peak reduction vs no compensation [%], per entry", ""]
     lines.append("| policy | " + " | ".join(e.name for e in entries) + " |")
     lines.append("|---" * (len(entries) + 1) + "|")
