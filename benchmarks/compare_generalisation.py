@@ -51,7 +51,9 @@ from ieds_gym.evaluation.stats import iqm  # noqa: E402
 DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_features",
            "residual_sr_fine", "residual_sr_fine_features", "residual_sr_steady",
            "residual_sr_quiet", "residual_sr_long", "residual_sr_longer",
-           "residual_sr_long_wide")
+           "residual_sr_long_wide", "residual_sr_long_rel2000", "residual_sr_long_floor",
+           "residual_sr_long_sqrt", "residual_sr_long_cap", "residual_sr_long_cap03",
+           "residual_sr_long_cap01", "residual_sr_long_floor_wide")
 REFERENCES = ("qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 #: Training-time evaluation seeds (suite.TRAINING_EVAL_SEED_RANGE), disjoint from the lanes'
 #: seeds EVAL_SEED_OFFSET + seed used by the in-training evaluation of seeds 0-2.
