@@ -85,7 +85,7 @@ def dead_time_jacobian(params: IEDSParams, i_q: float) -> np.ndarray:
     the central difference of the period-averaged error
     (:func:`ieds_gym.physics.equilibrium.mean_inverter_error_dq`), a describing function.
     """
-    p = params.lower(params.control.T_s)
+    p = params.lower(params.control.T_s).p
     h = 1e-3
     J = np.zeros((2, 2))
     for j in range(2):
@@ -195,7 +195,7 @@ def qpmr_phase_lead(params: IEDSParams, w_e: float, h: int,
 
 def mechanical_admittance(params: IEDSParams, w: float) -> complex:
     """Motor speed per motor torque [rad/s per N·m] of the linearised drivetrain at ``w``."""
-    p = params.lower(params.control.T_s)
+    p = params.lower(params.control.T_s).p
     M, C, K = linearized_mechanics(p)
     e0 = np.zeros(M.shape[0])
     e0[0] = 1.0

@@ -77,7 +77,7 @@ def test_current_pi_gains_are_one_formula_used_by_kernel_baselines_and_loop_mode
     kp_d, kp_q, ki_d, ki_q = p.current_pi_gains
     assert (kp_d, kp_q, ki_d, ki_q) == (wc * p.motor.L_d, wc * p.motor.L_q, wc * p.motor.R_s,
                                         wc * p.motor.R_s)
-    low = p.lower(10e-6)
+    low = p.lower(10e-6).p
     assert (low[L.P_KPD], low[L.P_KPQ], low[L.P_KID], low[L.P_KIQ]) == p.current_pi_gains
     q = get_config("qpmr").qpmr
     assert q.k_r(p) == (q.kr_over_kp * kp_d, q.kr_over_kp * kp_q)

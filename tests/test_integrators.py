@@ -108,10 +108,10 @@ def test_multirate_second_order():
     r = P.stage1.ratio
 
     def twist(dt, integrator):
-        p = P.lower(dt, integrator)
-        x, c = sim.x.copy(), sim.c.copy()
+        p, ip = P.lower(dt, integrator)
+        x, c, ic = sim.x.copy(), sim.c.copy(), sim.ic.copy()
         n = 20
-        run_lane(x, c, p, np.zeros((n, 2)), np.tile(sim.base_ext, (n, 1)),
+        run_lane(x, c, ic, p, ip, np.zeros((n, 2)), np.tile(sim.base_ext, (n, 1)),
                  np.zeros((n, L.N_REC)), np.zeros(WORK_SHAPE))
         return x[L.X_TH0 + 1] - r * x[L.X_TH0 + 2]
 
@@ -167,7 +167,7 @@ def test_multirate_steps_per_step_size():
     assert multirate_steps(10) == (5, 15)
     assert multirate_steps(20) == (10, 30)
     assert multirate_steps(5) == (5, 10)
-    assert Simulator(paper_preset()).p[L.P_NSUB_M] == 15
+    assert Simulator(paper_preset()).ip[L.IP_NSUB_M] == 15
 
 
 def test_unknown_integrator_is_refused():
@@ -198,7 +198,8 @@ def _oracle_lines(rpm: float, duration: float, held: bool,
     held over the period (emulated with an ideal inverter plus that error in the command)."""
     sim = Simulator(paper_preset().with_overrides(POINTS.get(rpm, {})))
     sim.reset(rpm, torque, theta_m=0.3)
-    p, x, c, ext = sim.p, sim.x.copy(), sim.c.copy(), sim.base_ext
+    p, ip, ext = sim.p, sim.ip, sim.base_ext
+    x, c, ic = sim.x.copy(), sim.c.copy(), sim.ic.copy()
     p_ideal = p.copy()
     p_ideal[[L.P_DU, L.P_DCA, L.P_DCB, L.P_DCC]] = 0.0
     dx = np.zeros(L.N_STATE)
@@ -208,25 +209,25 @@ def _oracle_lines(rpm: float, duration: float, held: bool,
     atol = np.full(L.N_STATE, 1e-12)
     atol[L.X_U0:] = 1e-16
     for k in range(n):
-        control_update(x, c, p, 0.0, 0.0)
+        control_update(x, c, ic, p, ip, 0.0, 0.0)
         ua, ub, pk = c[L.C_UA], c[L.C_UB], p
         if held:
-            th_e = p[L.P_POLE_PAIRS] * x[L.X_TH0]
+            th_e = ip[L.IP_POLE_PAIRS] * x[L.X_TH0]
             i_al, i_be = inv_park(x[L.X_ID], x[L.X_IQ], math.sin(th_e), math.cos(th_e))
             ea, eb = inverter_error_ab(*inv_clarke(i_al, i_be), p)
             ua, ub, pk = ua + ea, ub + eb, p_ideal
         t[k] = k * 1e-4
-        te[k] = 1.5 * p[L.P_POLE_PAIRS] * (p[L.P_PSI] * x[L.X_IQ]
-                                           + (p[L.P_LD] - p[L.P_LQ]) * x[L.X_ID] * x[L.X_IQ])
+        te[k] = 1.5 * ip[L.IP_POLE_PAIRS] * (p[L.P_PSI] * x[L.X_IQ]
+                                             + (p[L.P_LD] - p[L.P_LQ]) * x[L.X_ID] * x[L.X_IQ])
 
         def f(_t, y, ua=ua, ub=ub, pk=pk):
-            rhs(y, ua, ub, ext, pk, dx, aux)
+            rhs(y, ua, ub, ext, pk, ip, dx, aux)
             return dx.copy()
 
         sol = solve_ivp(f, (0.0, 1e-4), x, method="DOP853", rtol=1e-9, atol=atol)
         assert sol.success
         x = sol.y[:, -1].copy()
-        c[L.C_K] += 1
+        ic[L.IC_K] += 1
     fs = rpm * 4 / 60
     sl = metrics.whole_period_window(t, fs, t_start=0.0)
     return {name: metrics.line_amplitude(t[sl], te[sl], k * fs)
@@ -292,9 +293,10 @@ def test_step_leaves_the_auxiliaries_of_the_final_state(integrator):
     work = np.zeros(WORK_SHAPE)
     rec = np.zeros(L.N_REC)
     for _ in range(3):
-        assert step_period(sim.x, sim.c, sim.p, 0.0, 0.0, sim.base_ext, rec, work) == L.ST_OK
+        assert step_period(sim.x, sim.c, sim.ic, sim.p, sim.ip, 0.0, 0.0, sim.base_ext, rec,
+                           work) == L.ST_OK
     aux = np.zeros(L.N_AUX)
-    rhs(sim.x, 0.0, 0.0, sim.base_ext, sim.p, np.zeros(L.N_STATE), aux)
+    rhs(sim.x, 0.0, 0.0, sim.base_ext, sim.p, sim.ip, np.zeros(L.N_STATE), aux)
     for a in (L.A_DELTA1, L.A_DELTA2):
         assert work[_W_AUX, a] == pytest.approx(aux[a], rel=1e-12, abs=1e-18)
 

@@ -3,6 +3,8 @@ and the generated offsets seen by numba as compile-time constants."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from numba import njit
@@ -11,8 +13,10 @@ from ieds_gym.envs import _kernels as K
 from ieds_gym.physics import layout as L
 from ieds_gym.physics.params import IEDSParams, ParameterError, paper_preset
 
+ALL = [*L.LAYOUTS, K.LANE, K.ILANE, K.CONST, K.ICONST, K.OUT]
 
-@pytest.mark.parametrize("lay", [*L.LAYOUTS, K.LANE, K.CONST, K.OUT], ids=lambda x: x.name)
+
+@pytest.mark.parametrize("lay", ALL, ids=lambda x: x.name)
 def test_slots_tile_the_vector(lay):
     """Offsets are allocated back to back from 0: no gap, no overlap, size = sum of slots."""
     pos = 0
@@ -31,21 +35,65 @@ def test_generated_constants_match_their_slots():
     assert L.PARAMS.slot("mesh1").offset == L.P_MESH1
     assert L.RECORD.slot("F_bearing").offset == L.R_FB0
     assert L.RECORD.slot("F_bearing").size == 9
-    assert L.CTRL.slot("k").kind == "i" and L.PARAMS.slot("pole_pairs").kind == "i"
+    assert L.IPARAMS.slot("mesh2").offset == L.IP_MESH2
+    assert L.IP_MESH2 - L.IP_MESH1 == L.IMESH.size
+    assert K.ILANE.slot("ic").offset == K.IS_IC and K.ICONST.slot("ip").offset == K.IK_IP
+
+
+def test_integers_live_in_int64_layouts_only():
+    """Every quantity that is an integer is declared in an int64 layout: none of the float64
+    layouts still has a slot of the integer names, and each int64 one nests int64 blocks."""
+    ints = {"pole_pairs", "z_p", "n_sub", "n_sub_e", "n_sub_m", "integrator", "field_weakening",
+            "mtpa", "k", "sat", "idx", "count", "window", "seg", "n_seg", "status", "n_done",
+            "last", "features_at", "coefficients_at"}
+    for lay in ALL:
+        names = {s.name for s in lay.slots}
+        if lay.scalar == np.float64:
+            assert not names & ints, (lay.name, names & ints)
+        else:
+            assert lay.scalar == np.int64 and lay.full().dtype == np.int64
+    with pytest.raises(ValueError, match=r"block mesh, integers holds int64, this layout float64"):
+        L.Layout("mixed").add("m", "-", sub=L.IMESH)
 
 
 @pytest.mark.parametrize("params", [IEDSParams(), paper_preset()], ids=["default", "paper"])
-def test_lower_writes_every_slot(params):
-    """lower() starts from NaN and must overwrite every slot with a finite number."""
-    p = params.lower(10e-6)
-    assert p.shape == (L.N_PARAMS,)
-    unset = [n for n, v in zip(L.PARAMS.names(), p, strict=True) if not np.isfinite(v)]
-    assert not unset
-    v = L.PARAMS.view(p)
-    assert v["pole_pairs"] == params.motor.pole_pairs
+@pytest.mark.parametrize("integrator", ["multirate", "rk4"])
+def test_lower_writes_every_slot(params, integrator):
+    """lower() starts both arrays from the unwritten markers (NaN, INT_UNSET) and must
+    overwrite every slot: with a finite number, and with an integer that is not the marker."""
+    p, ip = params.lower(10e-6, integrator)
+    assert p.shape == (L.N_PARAMS,) and p.dtype == np.float64
+    assert ip.shape == (L.N_IPARAMS,) and ip.dtype == np.int64
+    assert not [n for n, v in zip(L.PARAMS.names(), p, strict=True) if not np.isfinite(v)]
+    assert not [n for n, v in zip(L.IPARAMS.names(), ip, strict=True) if v == L.INT_UNSET]
+    v, iv = L.PARAMS.view(p), L.IPARAMS.view(ip)
+    assert iv["pole_pairs"] == params.motor.pole_pairs
+    assert (iv["mesh1"]["z_p"], iv["mesh2"]["z_p"]) == (params.stage1.z_p, params.stage2.z_p)
     assert v["mesh2"]["k_mean"] == params.stage2.k_mean
-    assert v["n_sub"] == 10
+    assert (iv["n_sub"], iv["n_sub_e"], iv["n_sub_m"]) == (10, 5, 15)
+    assert iv["integrator"] == L.INTEGRATORS[integrator]
+    assert (iv["field_weakening"], iv["mtpa"]) == (params.control.field_weakening,
+                                                    params.control.mtpa)
     assert np.array_equal(v["J"][5:7], [params.drivetrain.J_w] * 2)
+
+
+@pytest.mark.parametrize("which", ["PARAMS", "IPARAMS"])
+def test_lower_refuses_a_slot_it_left_unwritten(monkeypatch, which):
+    """A slot declared but not written by lower() (here: one added to a copy of the layout)
+    is reported by name, for either array."""
+    lay = copy.deepcopy(getattr(L, which))
+    lay.add("forgotten", "-", "declared, never written")
+    monkeypatch.setattr(L, which, lay)
+    with pytest.raises(ParameterError, match=r"slots \['forgotten'\] of layout 'params"):
+        IEDSParams().lower(10e-6)
+
+
+def test_lower_refuses_a_fractional_integer_parameter():
+    P = IEDSParams().with_overrides({"motor.pole_pairs": 4.5})
+    with pytest.raises(ParameterError, match=r"motor.pole_pairs = 4.5: must be a whole number"):
+        P.lower(10e-6)
+    five = IEDSParams().with_overrides({"motor.pole_pairs": 5.0}).lower(10e-6)
+    assert five.ip[L.IP_POLE_PAIRS] == 5
 
 
 def test_lower_refuses_a_step_that_does_not_divide_the_period():
@@ -65,6 +113,11 @@ def test_named_views_share_memory():
     assert np.array_equal(xv["omega"], x[L.X_OM0:L.X_OM0 + 8])
     with pytest.raises(ValueError, match="contiguous last axis of 36"):
         L.STATE.view(np.zeros(35))
+    ic = L.ICTRL.zeros(3)
+    L.ICTRL.view(ic)["k"][1] = 7
+    assert ic[1, L.IC_K] == 7
+    with pytest.raises(ValueError, match="need an array of int64"):
+        L.ICTRL.view(np.zeros((3, L.N_ICTRL)))
 
 
 def test_numba_freezes_layout_constants():

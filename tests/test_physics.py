@@ -51,7 +51,7 @@ def test_rl_circuit_step_response_closed_form():
     """Locked rotor at theta = 0, d-axis voltage step: i_d = U/R (1 - exp(-t R / L_d)) (an
     ideal inverter: no dead time, no device drop)."""
     P = IEDSParams().with_overrides({"inverter.dead_time": 0.0, "inverter.device_drop": 0.0})
-    p = P.lower(10e-6)
+    p, ip = P.lower(10e-6)
     x = np.zeros(L.N_STATE)
     work = np.zeros(WORK_SHAPE)
     aux0 = np.zeros(L.N_AUX)
@@ -60,7 +60,7 @@ def test_rl_circuit_step_response_closed_form():
     t_end = 0.02
     n_periods = int(round(t_end / 1e-4))
     for _ in range(n_periods):
-        rk4_period(x, U, 0.0, ext, p, 10, 10e-6, work, aux0)
+        rk4_period(x, U, 0.0, ext, p, ip, 10, 10e-6, work, aux0)
     R, Ld = P.motor.R_s, P.motor.L_d
     expected = U / R * (1 - math.exp(-t_end * R / Ld))
     assert x[L.X_ID] == pytest.approx(expected, rel=1e-9)
@@ -70,11 +70,11 @@ def test_rl_circuit_step_response_closed_form():
 
 def test_torque_equation_6():
     P = IEDSParams()
-    p = P.lower(10e-6)
+    p, ip = P.lower(10e-6)
     m = P.motor
     for i_d, i_q in [(0.0, 59.5), (-20.0, 100.0), (10.0, -30.0)]:
         exp = 1.5 * m.pole_pairs * ((m.L_d - m.L_q) * i_d * i_q + m.psi_f * i_q)
-        assert torque(i_d, i_q, p) == pytest.approx(exp, rel=1e-14)
+        assert torque(i_d, i_q, p, ip) == pytest.approx(exp, rel=1e-14)
     assert m.K_t == pytest.approx(0.168)
     assert 10.0 / m.K_t == pytest.approx(59.52, rel=1e-3)
 
@@ -102,7 +102,7 @@ def test_static_equilibrium_torque_flow():
     assert -sim.base_ext[7] == pytest.approx(68.3, abs=0.05)
     dx = np.zeros(L.N_STATE)
     aux = np.zeros(L.N_AUX)
-    rhs(x, 0.0, 0.0, sim.base_ext, sim.p, dx, aux)
+    rhs(x, 0.0, 0.0, sim.base_ext, sim.p, sim.ip, dx, aux)
     f1 = 10.0 / (P.stage1.r_bp * math.cos(P.stage1.beta_b))
     f2 = 10.0 * 45 / 19 / (P.stage2.r_bp * math.cos(P.stage2.beta_b))
     assert aux[L.A_FM1] == pytest.approx(f1, rel=1e-9)
@@ -141,7 +141,7 @@ def test_linearised_stiffness_symmetric_and_kernel_consistent():
         for sgn in (1, -1):
             x = x0.copy()
             x[qi] += sgn * h
-            rhs(x, 0.0, 0.0, ext, sim.p, dx, aux)
+            rhs(x, 0.0, 0.0, ext, sim.p, sim.ip, dx, aux)
             acc.append(np.concatenate([dx[L.X_OM0:L.X_OM0 + 8], dx[L.X_V0:L.X_V0 + 9]]))
         Knum[:, j] = -np.diag(M) * (acc[0] - acc[1]) / (2 * h)
     scale = np.abs(K).max()
@@ -150,19 +150,19 @@ def test_linearised_stiffness_symmetric_and_kernel_consistent():
 
 
 # --------------------------------------------------------------- the integrator ---------
-def _oracle_run(p, x0, c0, ext, n_periods, rtol=1e-11):
+def _oracle_run(p, ip, x0, c0, ic0, ext, n_periods, rtol=1e-11):
     """The same discrete controller, with solve_ivp (DOP853) between control instants."""
-    x, c = x0.copy(), c0.copy()
+    x, c, ic = x0.copy(), c0.copy(), ic0.copy()
     dx = np.zeros(L.N_STATE)
     aux = np.zeros(L.N_AUX)
     ts = p[L.P_TS]
 
     for _ in range(n_periods):
-        control_update(x, c, p, 0.0, 0.0)
+        control_update(x, c, ic, p, ip, 0.0, 0.0)
         ua, ub = c[L.C_UA], c[L.C_UB]
 
         def f(t, y, ua=ua, ub=ub):
-            rhs(y, ua, ub, ext, p, dx, aux)
+            rhs(y, ua, ub, ext, p, ip, dx, aux)
             return dx.copy()
 
         atol = np.abs(x) * 0 + 1e-14
@@ -170,15 +170,15 @@ def _oracle_run(p, x0, c0, ext, n_periods, rtol=1e-11):
         sol = solve_ivp(f, (0.0, ts), x, method="DOP853", rtol=rtol, atol=atol)
         assert sol.success
         x = sol.y[:, -1].copy()
-        c[L.C_K] += 1
+        ic[L.IC_K] += 1
     return x
 
 
-def _rk4_run(P, dt, n_periods, x0, c0, ext, integrator="rk4"):
-    p = P.lower(dt, integrator)
-    x, c = x0.copy(), c0.copy()
+def _rk4_run(P, dt, n_periods, x0, c0, ic0, ext, integrator="rk4"):
+    p, ip = P.lower(dt, integrator)
+    x, c, ic = x0.copy(), c0.copy(), ic0.copy()
     rec = np.zeros((n_periods, L.N_REC))
-    run_lane(x, c, p, np.zeros((n_periods, 2)), np.tile(ext, (n_periods, 1)), rec,
+    run_lane(x, c, ic, p, ip, np.zeros((n_periods, 2)), np.tile(ext, (n_periods, 1)), rec,
              np.zeros(WORK_SHAPE))
     return x
 
@@ -198,15 +198,15 @@ def test_rk4_matches_solve_ivp_on_full_model():
     """
     P, sim = _start()
     n = 100
-    x_rk = _rk4_run(P, 10e-6, n, sim.x, sim.c, sim.base_ext)
-    x_ref = _oracle_run(sim.p, sim.x, sim.c, sim.base_ext, n)
+    x_rk = _rk4_run(P, 10e-6, n, sim.x, sim.c, sim.ic, sim.base_ext)
+    x_ref = _oracle_run(sim.p, sim.ip, sim.x, sim.c, sim.ic, sim.base_ext, n)
     assert np.abs(x_rk[:2] - x_ref[:2]).max() < 1e-6
     assert np.abs(x_rk[L.X_OM0:L.X_OM0 + 8] - x_ref[L.X_OM0:L.X_OM0 + 8]).max() < 1e-4
     aux = np.zeros(L.N_AUX)
     dx = np.zeros(L.N_STATE)
-    rhs(x_rk, 0, 0, sim.base_ext, sim.p, dx, aux)
+    rhs(x_rk, 0, 0, sim.base_ext, sim.p, sim.ip, dx, aux)
     f_rk = aux[L.A_FM1]
-    rhs(x_ref, 0, 0, sim.base_ext, sim.p, dx, aux)
+    rhs(x_ref, 0, 0, sim.base_ext, sim.p, sim.ip, dx, aux)
     assert abs(f_rk - aux[L.A_FM1]) < 0.05
 
 
@@ -215,7 +215,7 @@ def test_rk4_order_of_convergence():
     stiffness varies with the gear angle, currents with the electrical angle)."""
     P, sim = _start()
     n = 20
-    ref = _rk4_run(P, 100e-6 / 400, n, sim.x, sim.c, sim.base_ext)
+    ref = _rk4_run(P, 100e-6 / 400, n, sim.x, sim.c, sim.ic, sim.base_ext)
     dts = [100e-6 / 10, 100e-6 / 20, 100e-6 / 40]
     r = P.stage1.ratio
 
@@ -224,7 +224,7 @@ def test_rk4_order_of_convergence():
 
     errs = []
     for dt in dts:
-        x = _rk4_run(P, dt, n, sim.x, sim.c, sim.base_ext)
+        x = _rk4_run(P, dt, n, sim.x, sim.c, sim.ic, sim.base_ext)
         errs.append(abs(twist(x) - twist(ref)))
     orders = [math.log(errs[i] / errs[i + 1]) / math.log(dts[i] / dts[i + 1])
               for i in range(len(errs) - 1)]

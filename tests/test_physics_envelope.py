@@ -35,8 +35,8 @@ def _torque(P, i_d, i_q):
 def test_below_voltage_limit_references_are_the_papers():
     """i_d* = 0 and i_q* = T / K_t exactly where the voltage suffices (Condition 1)."""
     P = paper_preset()
-    p = P.lower(10e-6)
-    i_d, i_q, ok = current_references(10.0, 4 * 1000 * RPM, p)
+    p, ip = P.lower(10e-6)
+    i_d, i_q, ok = current_references(10.0, 4 * 1000 * RPM, p, ip)
     assert ok and i_d == 0.0 and i_q == 10.0 / P.motor.K_t
     sim = Simulator(P)
     sim.reset(1000.0, 10.0)
@@ -48,9 +48,9 @@ def test_field_weakening_at_rated_point():
     """4775 rpm / 30 N·m: i_d < 0 puts the steady voltage on the limit, the torque equation
     gives 30 N·m, and the current stays below the limit."""
     P = paper_preset()
-    p = P.lower(10e-6)
+    p, ip = P.lower(10e-6)
     w_e = P.motor.pole_pairs * 4775.0 * RPM
-    i_d, i_q, ok = current_references(30.0, w_e, p)
+    i_d, i_q, ok = current_references(30.0, w_e, p, ip)
     assert ok
     assert -160.0 < i_d < -100.0  # about -127 A with the paper preset
     assert _torque(P, i_d, i_q) == pytest.approx(30.0, rel=1e-12)
@@ -67,10 +67,10 @@ def test_mtpa_matches_brute_force_minimum_current():
     """MTPA option: for the torque, the least current magnitude over the current angle
     (scipy's bounded scalar minimiser on the torque equation), within 0.01 A."""
     P = paper_preset().with_overrides({"control.mtpa": 1})
-    p = P.lower(10e-6)
+    p, ip = P.lower(10e-6)
     m = P.motor
     for t in (10.0, 60.0, 110.0):
-        i_d, i_q, ok = current_references(t, 4 * 500 * RPM, p)
+        i_d, i_q, ok = current_references(t, 4 * 500 * RPM, p, ip)
         assert ok and i_d < 0.0
         assert _torque(P, i_d, i_q) == pytest.approx(t, rel=1e-9)
 
@@ -84,8 +84,8 @@ def test_mtpa_matches_brute_force_minimum_current():
                                options={"xatol": 1e-10})
         assert math.hypot(i_d, i_q) == pytest.approx(best.fun, abs=0.01)
     # the paper's i_d = 0 needs more current for the same torque
-    i_d0, i_q0, _ = current_references(110.0, 0.0, paper_preset().lower(10e-6))
-    i_d1, i_q1, _ = current_references(110.0, 0.0, p)
+    i_d0, i_q0, _ = current_references(110.0, 0.0, *paper_preset().lower(10e-6))
+    i_d1, i_q1, _ = current_references(110.0, 0.0, p, ip)
     assert math.hypot(i_d1, i_q1) < math.hypot(i_d0, i_q0) - 10.0
 
 
@@ -170,13 +170,13 @@ def test_static_mesh_and_bearing_forces_both_flanks(torque, a0_deg):
         "stage1.stiffness_ratio": 0.0, "stage2.stiffness_ratio": 0.0,
         "stage1.te_amplitude": 0.0, "stage2.te_amplitude": 0.0,
         "shafts.installation_angle_deg": a0_deg})
-    p = P.lower(10e-6)
-    x, _ = equilibrium(p, 1000.0 * RPM, torque)
+    p, ip = P.lower(10e-6)
+    x, _, _ = equilibrium(p, ip, 1000.0 * RPM, torque)
     ext = np.zeros(L.N_EXT)
     ext[7] = -torque * P.ratio
     dx = np.zeros(L.N_STATE)
     aux = np.zeros(L.N_AUX)
-    rhs(x, 0.0, 0.0, ext, p, dx, aux)
+    rhs(x, 0.0, 0.0, ext, p, ip, dx, aux)
     f1 = torque / (P.stage1.r_bp * math.cos(P.stage1.beta_b))
     f2 = torque * P.stage1.ratio / (P.stage2.r_bp * math.cos(P.stage2.beta_b))
     assert aux[L.A_FM1] == pytest.approx(f1, rel=1e-9)
@@ -201,7 +201,7 @@ def test_installation_angle_is_one_frame_rotation():
     """Turning a_a0 rotates all four lines of action by the same angle in the y-z plane."""
     P0 = paper_preset().with_overrides({"shafts.installation_angle_deg": 0.0})
     P1 = paper_preset()
-    p0, p1 = P0.lower(10e-6), P1.lower(10e-6)
+    p0, p1 = P0.lower(10e-6).p, P1.lower(10e-6).p
     a0 = math.radians(P1.shafts.installation_angle_deg)
     for idx in (L.P_MESH1 + L.M_NX, L.P_MESH2 + L.M_NX, L.P_NC1, L.P_NC2):
         y0, z0 = p0[idx + 1], p0[idx + 2]
@@ -217,8 +217,8 @@ def test_coast_flank_coupling_is_symmetric():
     P = paper_preset().with_overrides({"stage1.stiffness_ratio": 0.0,
                                        "stage2.stiffness_ratio": 0.0,
                                        "stage1.te_amplitude": 0.0, "stage2.te_amplitude": 0.0})
-    p = P.lower(10e-6)
-    x0, _ = equilibrium(p, 0.0, -10.0)
+    p, ip = P.lower(10e-6)
+    x0, _, _ = equilibrium(p, ip, 0.0, -10.0)
     x0[L.X_ID:L.X_IQ + 1] = 0.0
     masses = np.concatenate([p[L.P_J0:L.P_J0 + 8], np.repeat(p[L.P_M0:L.P_M0 + 3], 3)])
     q_idx = [L.X_TH0 + i for i in range(8)] + [L.X_U0 + i for i in range(9)]
@@ -232,7 +232,7 @@ def test_coast_flank_coupling_is_symmetric():
         for sgn in (1, -1):
             x = x0.copy()
             x[qi] += sgn * h
-            rhs(x, 0.0, 0.0, ext, p, dx, aux)
+            rhs(x, 0.0, 0.0, ext, p, ip, dx, aux)
             assert aux[L.A_DELTA1] < -p[L.P_MESH1 + L.M_B]  # still on the coast flank
             acc.append(np.concatenate([dx[L.X_OM0:L.X_OM0 + 8], dx[L.X_V0:L.X_V0 + 9]]))
         K[:, j] = -masses * (acc[0] - acc[1]) / (2 * h)

@@ -12,18 +12,23 @@ evaluates the reward terms of :mod:`ieds_gym.tasks` and writes the next observat
 bit for bit (no fastmath anywhere).
 
 All per-lane data lives in a few flat arrays so that one step is one call with few arguments
-(numba's dispatch cost grows with the argument count):
+(numba's dispatch cost grows with the argument count); as in the physics, real quantities are
+float64 and integer ones int64, each array with its declared layout:
 
 * ``s`` (N_LANE,) float64, the lane state: physics state x and controller c (layout.X_*, C_*),
-  then the moving-mean sums, buffer index and fill count, window, ext-segment pointer and count,
-  previous action, status, a scratch vector, the held harmonic coefficients, and the feature
-  sums and products (indices S_* below);
+  then the moving-mean sums, previous action, a scratch vector, the held harmonic
+  coefficients, and the feature sums and products (indices S_* below);
+* ``si`` (N_ILANE,) int64, the lane's integer state: the controller's integer state
+  (layout.IC_*), buffer index and fill count, window, ext-segment pointer and count, the
+  status, and the periods run and last record row of the last step (IS_*);
 * ``k`` (N_CONST,) float64, the lane constants: lowered parameters (layout.P_*), then
-  max_voltage, the four reward weights, the nine bearing-channel weights, the increment
-  scale and where the opt-in observation elements go (K_*);
+  max_voltage, the four reward weights, the nine bearing-channel weights and the increment
+  scale (K_*);
+* ``ki`` (N_ICONST,) int64, the integer lane constants: lowered integer parameters
+  (layout.IP_*), then where the opt-in observation elements go (IK_*);
 * ``work`` layout WORK_SHAPE, the physics scratch;
 * ``buf`` (N_CH, cap) float64, circular buffers of the last W samples of Te and the 9 bearing
-  forces (cap >= W); with the features (``k[K_FEATURES] >= 0``) (N_CH + N_FEATURES, cap), the
+  forces (cap >= W); with the features (``ki[IK_FEATURES] >= 0``) (N_CH + N_FEATURES, cap), the
   rows from N_CH holding the last W feature products;
 * ``seg`` (n_seg_max, 1 + N_EXT) float64, the external torque as piecewise-constant segments:
   column 0 the first control period (index k) of the segment, columns 1: the torques (N·m) held
@@ -32,16 +37,18 @@ All per-lane data lives in a few flat arrays so that one step is one call with f
 * ``obs`` (n_obs,) float32, the observation (``tasks.observation_layout``: N_OBS elements,
   then the features, then the held coefficients, as the options ask), overwritten only with
   finite values;
-* ``out`` (N_OUT,) float64, the step's reward, terms, status and bookkeeping (Q_*).
+* ``out`` (N_OUT,) float64, the step's reward and its terms (Q_*).
 
-The offsets of ``s``, ``k`` and ``out`` are declared layouts (``LANE``, ``CONST``, ``OUT``, see
-:class:`ieds_gym.physics.layout.Layout`): ``LANE.view(s)["sums"]`` is ``s[S_SUM:S_SUM + 10]``.
+The offsets of ``s``, ``si``, ``k``, ``ki`` and ``out`` are declared layouts (``LANE``,
+``ILANE``, ``CONST``, ``ICONST``, ``OUT``, see :class:`ieds_gym.physics.layout.Layout`):
+``LANE.view(s)["sums"]`` is ``s[S_SUM:S_SUM + 10]``.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from ..physics import layout as L
@@ -67,16 +74,10 @@ LANE = L.Layout("lane")
 S_X = LANE.add("x", "SI", "physics state (layout.STATE)", L.N_STATE)
 S_C = LANE.add("c", "SI", "controller state (layout.CTRL)", L.N_CTRL)
 S_SUM = LANE.add("sums", "N·m, N", "10 running sums: Te, then the 9 bearing forces", 10)
-S_IDX = LANE.add("idx", "-", "next write position in the circular buffers", kind="i")
-S_CNT = LANE.add("count", "-", "samples in the buffers (<= W)", kind="i")
-S_W = LANE.add("window", "-", "window: samples in one electrical period", kind="i")
-S_SEG = LANE.add("seg", "-", "current ext segment", kind="i")
-S_NSEG = LANE.add("n_seg", "-", "segments in use", kind="i")
 # observed previous action, -1..1 (dq: the clipped action; harmonic: the last period's
 # synthesised voltage / max_voltage)
 S_PREV_D = LANE.add("prev_d", "-", "observed previous action, d")
 S_PREV_Q = LANE.add("prev_q", "-", "observed previous action, q")
-S_STATUS = LANE.add("status", "-", "layout.ST_* of the last period run", kind="i")
 S_DEV = LANE.add("dev", "N", "scratch: 9 bearing-force deviations", 9)
 S_COEF = LANE.add("coef", "-", "harmonic modes: the held coefficients (harmonic: the clipped "
                   "action of the last step; harmonic_incremental: the running sum, 0 at reset)",
@@ -86,6 +87,19 @@ S_FSUM = LANE.add("feature_sums", "A, rad/s", "features: running sums of the fea
 S_FPROD = LANE.add("feature_products", "A, rad/s", "scratch: the feature products of the "
                    "present sample", N_FEATURES)
 N_LANE = LANE.size
+
+# --------------------------------------------------------------- lane integer state (IS) ---
+ILANE = L.Layout("lane, integers", np.int64)
+IS_IC = ILANE.add("ic", "-", "the controller's integer state (layout.ICTRL)", sub=L.ICTRL)
+IS_IDX = ILANE.add("idx", "-", "next write position in the circular buffers")
+IS_CNT = ILANE.add("count", "-", "samples in the buffers (<= W)")
+IS_W = ILANE.add("window", "-", "window: samples in one electrical period")
+IS_SEG = ILANE.add("seg", "-", "current ext segment")
+IS_NSEG = ILANE.add("n_seg", "-", "segments in use")
+IS_STATUS = ILANE.add("status", "-", "layout.ST_* of the last period run")
+IS_NDONE = ILANE.add("n_done", "-", "control periods run by the last step")
+IS_LAST = ILANE.add("last", "-", "row of rec holding the last period run by the last step")
+N_ILANE = ILANE.size
 
 # --------------------------------------------------------------------- action modes ---
 MODE_DQ = 0  # tasks.ACTION_MODES[0]: a = (a_d, a_q)
@@ -106,11 +120,16 @@ K_W_FAIL = CONST.add("w_failure", "-", "")
 K_BFW = CONST.add("bearing_weights", "-", "9 bearing-channel weights", 9)
 K_INC = CONST.add("increment_scale", "-", "harmonic_incremental: coefficient change per unit "
                   "action per agent step")
-K_FEATURES = CONST.add("features_at", "-", "observation index of the first feature; -1: no "
-                       "features (observation='default')", kind="i")
-K_OBS_COEF = CONST.add("coefficients_at", "-", "observation index of the first held "
-                       "coefficient; -1: none (all modes but harmonic_incremental)", kind="i")
 N_CONST = CONST.size
+
+# ----------------------------------------------------------- integer lane constants (IK) ---
+ICONST = L.Layout("lane constants, integers", np.int64)
+IK_IP = ICONST.add("ip", "-", "lowered integer parameters (layout.IPARAMS)", sub=L.IPARAMS)
+IK_FEATURES = ICONST.add("features_at", "-", "observation index of the first feature; -1: no "
+                         "features (observation='default')")
+IK_OBS_COEF = ICONST.add("coefficients_at", "-", "observation index of the first held "
+                         "coefficient; -1: none (all modes but harmonic_incremental)")
+N_ICONST = ICONST.size
 
 # ------------------------------------------------------------------------- outputs (Q) ---
 OUT = L.Layout("step outputs")
@@ -119,9 +138,6 @@ Q_TR = OUT.add("torque_ripple", "-", "reward terms, tasks.REWARD_TERMS order")
 Q_BF = OUT.add("bearing_force", "-", "")
 Q_AE = OUT.add("action_effort", "-", "")
 Q_FAIL = OUT.add("failure", "-", "")
-Q_STATUS = OUT.add("status", "-", "layout.ST_*", kind="i")
-Q_NDONE = OUT.add("n_done", "-", "control periods run", kind="i")
-Q_LAST = OUT.add("last", "-", "row of rec holding the last period run", kind="i")
 N_OUT = OUT.size
 
 N_CH = 10  # moving-mean channels: Te and the 9 bearing forces
@@ -129,18 +145,22 @@ SEG_COLS = 1 + L.N_EXT
 
 
 @njit(cache=True)
-def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out) -> int:
+def lane_step(s, si, k, ki, work, buf, seg, rec, a, mode: int, n_periods: int, obs,
+              out) -> int:
     """Advance one drive by ``n_periods`` control periods with the action held.
 
     Args:
         s: the lane state (N_LANE,), updated in place (module docstring for all arrays).
+        si: the lane's integer state (N_ILANE,), updated in place.
         k: the lane constants (N_CONST,).
+        ki: the integer lane constants (N_ICONST,).
         work: the physics scratch (WORK_SHAPE).
         buf: the circular buffers of the reward's moving means (N_CH, cap).
         seg: the external-torque segments (n_seg, SEG_COLS).
         rec: the per-period records (cap_rec, N_REC), written.
         obs: the observation (N_OBS,) float32, written.
-        out: the step's outputs (N_OUT,), written.
+        out: the step's outputs (N_OUT,), written; ``si[IS_STATUS]``, ``si[IS_NDONE]`` and
+            ``si[IS_LAST]`` too.
         a: the action, float64, elements in [-1, 1] (clipped here). MODE_DQ: (a_d, a_q), times
             max_voltage = the compensation voltage added to the d and q current-loop outputs,
             V. MODE_HARMONIC: the 12 coefficients of ``tasks.HARMONIC_ACTION_NAMES``; each
@@ -161,12 +181,15 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     """
     x = s[S_X:S_X + L.N_STATE]
     c = s[S_C:S_C + L.N_CTRL]
+    ic = si[IS_IC:IS_IC + L.N_ICTRL]
     p = k[K_P:K_P + L.N_PARAMS]
-    status = int(s[S_STATUS])
+    ip = ki[IK_IP:IK_IP + L.N_IPARAMS]
+    status = si[IS_STATUS]
     if status != L.ST_OK:
         for i in range(N_OUT):
             out[i] = 0.0
-        out[Q_STATUS] = status
+        si[IS_NDONE] = 0
+        si[IS_LAST] = 0
         return status
     harmonic = mode == MODE_HARMONIC or mode == MODE_HARMONIC_INCREMENTAL
     vmax = k[K_VMAX]
@@ -184,14 +207,14 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
         aq = clip_action(a[1])
     comp_d = ad * vmax
     comp_q = aq * vmax
-    w = int(s[S_W])
+    w = si[IS_W]
     cap = rec.shape[0]
     bfw = k[K_BFW:K_BFW + 9]
     dev = s[S_DEV:S_DEV + 9]
     # observation="features": running sums of the feature products over the same window as
     # the moving means (the rows N_CH.. of buf), O(N_FEATURES) per period. Written out here
     # by hand because they are updated every control period, inside the period loop.
-    at_feat = int(k[K_FEATURES])
+    at_feat = ki[IK_FEATURES]
     feats = at_feat >= 0
     fsum = s[S_FSUM:S_FSUM + N_FEATURES]
     prod = s[S_FPROD:S_FPROD + N_FEATURES]
@@ -201,24 +224,24 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     last = 0
     st = L.ST_OK
     for j in range(n_periods):
-        # external torque of this period: the segment holding period index c[C_K]
-        kk = c[L.C_K]
-        ptr = int(s[S_SEG])
-        nseg = int(s[S_NSEG])
+        # external torque of this period: the segment holding period index ic[IC_K]
+        kk = ic[L.IC_K]
+        ptr = si[IS_SEG]
+        nseg = si[IS_NSEG]
         while ptr + 1 < nseg and seg[ptr + 1, 0] <= kk:
             ptr += 1
-        s[S_SEG] = ptr
+        si[IS_SEG] = ptr
         last = j % cap
         r = rec[last]
         if harmonic:
             ud, uq = synthesise_harmonic(coef, c[L.C_TH_E])
             comp_d = min(max(ud * vmax, -vmax), vmax)
             comp_q = min(max(uq * vmax, -vmax), vmax)
-        st = step_period(x, c, p, comp_d, comp_q, seg[ptr, 1:], r, work)
+        st = step_period(x, c, ic, p, ip, comp_d, comp_q, seg[ptr, 1:], r, work)
         nd += 1
         # moving means over the last w samples (the present one included)
-        idx = int(s[S_IDX])
-        cnt = int(s[S_CNT])
+        idx = si[IS_IDX]
+        cnt = si[IS_CNT]
         full = cnt >= w
         inv = 1.0 / (w if full else cnt + 1)
         v = r[L.R_TE]
@@ -263,8 +286,8 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
                     for i in range(w):
                         t += buf[N_CH + m, i]
                     fsum[m] = t
-        s[S_IDX] = idx
-        s[S_CNT] = min(cnt + 1, w)
+        si[IS_IDX] = idx
+        si[IS_CNT] = min(cnt + 1, w)
         if st != L.ST_OK:
             break
     for j in range(nd, cap):
@@ -284,12 +307,11 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     out[Q_AE] = ae
     out[Q_FAIL] = fail
     out[Q_REWARD] = -(k[K_W_TR] * tr + k[K_W_BF] * bf + k[K_W_AE] * ae + k[K_W_FAIL] * fail)
-    out[Q_STATUS] = st
-    out[Q_NDONE] = nd
-    out[Q_LAST] = last
+    si[IS_STATUS] = st
+    si[IS_NDONE] = nd
+    si[IS_LAST] = last
     s[S_PREV_D] = ad
     s[S_PREV_Q] = aq
-    s[S_STATUS] = st
     ok = True
     if feats:  # the observation is written whole or not at all (finite values only)
         for m in range(N_FEATURES):
@@ -298,8 +320,8 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
     if ok:
         ok = build_observation(c, ad, aq, obs)
     if ok and feats:
-        write_features(fsum, int(s[S_CNT]), obs, at_feat)
-    at_coef = int(k[K_OBS_COEF])
+        write_features(fsum, si[IS_CNT], obs, at_feat)
+    at_coef = ki[IK_OBS_COEF]
     if ok and at_coef >= 0:
         for i in range(N_HARMONIC_ACTION):
             obs[at_coef + i] = coef[i]
@@ -307,34 +329,35 @@ def lane_step(s, k, work, buf, seg, rec, a, mode: int, n_periods: int, obs, out)
 
 
 @njit(cache=True, parallel=True)
-def batch_step(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, OBS,
-               OUT) -> None:
+def batch_step(S, SI, K, KI, WORK, BUF, SEG, REC, A, mode: int, n_periods: int,
+               active, OBS, OUT) -> None:
     """``lane_step`` over the lanes with ``active[i]``, in parallel; arrays carry a lane axis.
 
-    S (N, N_LANE), K (N, N_CONST), WORK (N, *WORK_SHAPE), BUF (N, n_rows, cap) (n_rows =
-    N_CH, or N_CH + N_FEATURES with the features), SEG (N, n_seg_max, SEG_COLS),
+    S (N, N_LANE), SI (N, N_ILANE), K (N, N_CONST), KI (N, N_ICONST), WORK (N, *WORK_SHAPE),
+    BUF (N, n_rows, cap) (n_rows = N_CH, or N_CH + N_FEATURES with the features),
+    SEG (N, n_seg_max, SEG_COLS),
     REC (N, cap_rec, N_REC), A (N, 2) (MODE_DQ) or (N, 12) (the harmonic modes) float64
     actions, active (N,) bool, OBS (N, n_obs) float32, OUT (N, N_OUT).
     Inactive lanes are left untouched.
     """
     for i in prange(S.shape[0]):
         if active[i]:
-            lane_step(S[i], K[i], WORK[i], BUF[i], SEG[i], REC[i], A[i], mode, n_periods,
-                      OBS[i], OUT[i])
+            lane_step(S[i], SI[i], K[i], KI[i], WORK[i], BUF[i], SEG[i], REC[i], A[i], mode,
+                      n_periods, OBS[i], OUT[i])
 
 
 @njit(cache=True)
-def serial_step(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, OBS,
-                OUT) -> None:
+def serial_step(S, SI, K, KI, WORK, BUF, SEG, REC, A, mode: int, n_periods: int,
+                active, OBS, OUT) -> None:
     """``batch_step`` without threads (the same ``lane_step`` per lane, in order)."""
     for i in range(S.shape[0]):
         if active[i]:
-            lane_step(S[i], K[i], WORK[i], BUF[i], SEG[i], REC[i], A[i], mode, n_periods,
-                      OBS[i], OUT[i])
+            lane_step(S[i], SI[i], K[i], KI[i], WORK[i], BUF[i], SEG[i], REC[i], A[i], mode,
+                      n_periods, OBS[i], OUT[i])
 
 
-def step_lanes(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, OBS,
-               OUT) -> None:
+def step_lanes(S, SI, K, KI, WORK, BUF, SEG, REC, A, mode: int, n_periods: int,
+               active, OBS, OUT) -> None:
     """One agent step of the lanes (arguments: ``batch_step``): ``batch_step``, or for a single
     lane ``serial_step``. A parallel region over one lane only waits for the pool's threads: on a
     loaded 2-core machine that cost about 9 ms per call against 0.5 ms without threads (a
@@ -342,7 +365,7 @@ def step_lanes(S, K, WORK, BUF, SEG, REC, A, mode: int, n_periods: int, active, 
     bit-identical either way.
     """
     kernel = serial_step if S.shape[0] == 1 else batch_step
-    kernel(S, K, WORK, BUF, SEG, REC, A, mode, n_periods, active, OBS, OUT)
+    kernel(S, SI, K, KI, WORK, BUF, SEG, REC, A, mode, n_periods, active, OBS, OUT)
 
 
 @njit(cache=True)

@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import tasks as T
 from ..physics import layout as L
-from ..physics.params import IEDSParams, get_preset
+from ..physics.params import IEDSParams, Lowered, get_preset
 from ..physics.simulator import check_dt, check_operating_point
 from ..tasks.scenarios import (
     RANDOM_SPEED_RPM,
@@ -323,21 +323,24 @@ class EnvConfig:
                    n_substeps=n_sub, n_steps=n_steps, n_preroll=int(round(n_pre)),
                    integrator=integrator)
 
-    def constants(self, p: np.ndarray) -> np.ndarray:
-        """Lane constants (N_CONST,) for lowered parameters ``p``."""
-        k = np.zeros(K.N_CONST)
-        k[K.K_P:K.K_P + L.N_PARAMS] = p
+    def constants(self, low: Lowered) -> tuple[np.ndarray, np.ndarray]:
+        """Lane constants ``(k (N_CONST,) float64, ki (N_ICONST,) int64)`` for the lowered
+        parameters ``low`` (``IEDSParams.lower``).
+        """
+        k = K.CONST.zeros()
+        k[K.K_P:K.K_P + L.N_PARAMS] = low.p
         k[K.K_VMAX] = self.max_voltage
         w = self.reward_weights
         k[K.K_W_TR], k[K.K_W_BF] = w["torque_ripple"], w["bearing_force"]
         k[K.K_W_AE], k[K.K_W_FAIL] = w["action_effort"], w["failure"]
         k[K.K_BFW:K.K_BFW + 9] = T.bearing_channel_weights(self.bearing_directions)
         k[K.K_INC] = self.increment_scale
+        ki = K.ICONST.zeros()
+        ki[K.IK_IP:K.IK_IP + L.N_IPARAMS] = low.ip
         lay = self.obs_layout
-        k[K.K_FEATURES] = -1 if lay.features is None else lay.features
-        k[K.K_OBS_COEF] = -1 if lay.coefficients is None else lay.coefficients
-        return k
-
+        ki[K.IK_FEATURES] = -1 if lay.features is None else lay.features
+        ki[K.IK_OBS_COEF] = -1 if lay.coefficients is None else lay.coefficients
+        return k, ki
 
 __all__ = ["DEFAULTS", "ENV_ARGS", "RENDER_MODES", "SCENARIO_NAMES", "EnvArgs", "EnvConfig",
            "env_signature", "max_episode_steps", "unexpected_argument"]

@@ -453,7 +453,8 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     def _views(self) -> None:
         """Row views of the lane arrays for the kernel (taken again when they grow)."""
         ln = self._lanes
-        self._v = (ln.S[0], ln.K[0], ln.WORK[0], ln.BUF[0], ln.SEG[0], ln.REC[0])
+        self._v = (ln.S[0], ln.SI[0], ln.K[0], ln.KI[0], ln.WORK[0], ln.BUF[0], ln.SEG[0],
+                   ln.REC[0])
         self._obs = ln.OBS[0]
         self._out = ln.OUT[0]
 
@@ -489,7 +490,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         self._needs_reset = False
         if self._hist is not None:
             self._hist.clear(0)
-        info = record_info(ln.REC[0, int(ln.OUT[0, K.Q_LAST])].tolist())
+        info = record_info(ln.REC[0, int(ln.SI[0, K.IS_LAST])].tolist())
         info["diverged"] = False
         info["speed_ref_rpm"] = float(ln.ops[0, 0])
         info["load_torque_nm"] = float(ln.ops[0, 1])
@@ -528,12 +529,12 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         a[:] = action
         if not K.all_finite(a):
             raise ValueError(f"action must be finite; got {action!r}")
-        s, k, work, buf, seg, rec = self._v
-        st = K.lane_step(s, k, work, buf, seg, rec, a, cfg.kernel_mode, cfg.action_period,
-                         self._obs, self._out)
+        s, si, k, ki, work, buf, seg, rec = self._v
+        st = K.lane_step(s, si, k, ki, work, buf, seg, rec, a, cfg.kernel_mode,
+                         cfg.action_period, self._obs, self._out)
         self._elapsed += 1
         o = self._out.tolist()
-        info = record_info(rec[int(o[K.Q_LAST])].tolist())
+        info = record_info(rec[si[K.IS_LAST]].tolist())
         info["diverged"] = st != L.ST_OK
         info["reward_terms"] = {"torque_ripple": o[K.Q_TR], "bearing_force": o[K.Q_BF],
                                 "action_effort": o[K.Q_AE], "failure": o[K.Q_FAIL]}
@@ -545,7 +546,7 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
         if cfg.record_periods:
             info["records"] = rec.copy()
         if self._hist is not None:
-            self._hist.push(0, rec[:int(o[K.Q_NDONE]), L.R_TE])
+            self._hist.push(0, rec[:si[K.IS_NDONE], L.R_TE])
         return (self._obs.copy(), o[K.Q_REWARD], terminated, self._elapsed >= cfg.n_steps,
                 info)
 

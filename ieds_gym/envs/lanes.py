@@ -23,7 +23,7 @@ from ..physics import layout as L
 from ..physics.control import sample_into
 from ..physics.equilibrium import equilibrium, load_torque_at_body
 from ..physics.integrate import WORK_SHAPE
-from ..physics.params import IEDSParams, ParameterError
+from ..physics.params import IEDSParams, Lowered, ParameterError
 from ..physics.simulator import RPM, DivergenceError, check_operating_point
 from ..tasks.scenarios import RANDOM_SPEED_RPM, RANDOM_TORQUE_NM, LoadStep
 from . import _kernels as K
@@ -35,21 +35,22 @@ RESET_OPTIONS: tuple[str, ...] = ("speed_rpm", "torque_nm")
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
 
-def start_state(p: np.ndarray, speed_rpm: float, torque_nm: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def start_state(low: Lowered, speed_rpm: float, torque_nm: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The static equilibrium at (speed, motor torque), as ``Simulator.reset`` starts it.
 
     Args:
-        p: lowered parameters (layout.P_*).
+        low: lowered parameters (``IEDSParams.lower``).
         speed_rpm: rotor speed, rpm.
         torque_nm: motor-side load torque, N·m (it acts at the vehicle body).
 
     Returns:
-        ``(x (N_STATE,), c (N_CTRL,) with the first sample taken, base_ext (N_EXT,))``.
+        ``(x (N_STATE,), c (N_CTRL,) with the first sample taken, ic (N_ICTRL,),
+        base_ext (N_EXT,))``.
     """
-    x, c = equilibrium(p, speed_rpm * RPM, torque_nm, 0.0)
-    sample_into(x, c, p)
-    return x, c, steady_ext(p, torque_nm)
+    x, c, ic = equilibrium(low.p, low.ip, speed_rpm * RPM, torque_nm, 0.0)
+    sample_into(x, c, low.p, low.ip)
+    return x, c, ic, steady_ext(low.p, torque_nm)
 
 
 def steady_ext(p: np.ndarray, torque_nm: float) -> np.ndarray:
@@ -64,7 +65,9 @@ class LaneSetup:
     """An episode's start before the pre-roll: lane state, constants, ext segments."""
 
     s: np.ndarray  # (N_LANE,)
+    si: np.ndarray  # (N_ILANE,) int64
     k: np.ndarray  # (N_CONST,)
+    ki: np.ndarray  # (N_ICONST,) int64
     seg: np.ndarray  # (n_seg, SEG_COLS)
     window: int
     speed_rpm: float
@@ -182,17 +185,20 @@ def setup_lane(cfg: EnvConfig, rng: np.random.Generator,
         speed = op.get("speed_rpm", sc.speed_rpm)
         torque = op.get("torque_nm", sc.torque_nm)
     check_operating_point(params, speed, torque)
-    p = params.lower(cfg.dt, cfg.integrator)
-    x, c, base_ext = start_state(p, speed, torque)
+    low = params.lower(cfg.dt, cfg.integrator)
+    x, c, ic, base_ext = start_state(low, speed, torque)
     window = T.moving_mean_window(params.motor.pole_pairs, speed, cfg.control_period)
-    s = np.zeros(K.N_LANE)
+    s = K.LANE.zeros()
     s[K.S_X:K.S_X + L.N_STATE] = x
     s[K.S_C:K.S_C + L.N_CTRL] = c
-    s[K.S_W] = window
+    si = K.ILANE.zeros()
+    si[K.IS_IC:K.IS_IC + L.N_ICTRL] = ic
+    si[K.IS_W] = window
     step = draw_load_step(cfg, rng, params, speed, torque) if load_step else None
-    seg = ext_segments(cfg, p, base_ext, step)
-    s[K.S_NSEG] = len(seg)
-    return LaneSetup(s, cfg.constants(p), seg, window, speed, torque, overrides, step)
+    seg = ext_segments(cfg, low.p, base_ext, step)
+    si[K.IS_NSEG] = len(seg)
+    k, ki = cfg.constants(low)
+    return LaneSetup(s, si, k, ki, seg, window, speed, torque, overrides, step)
 
 
 def record_info(r: list[float]) -> dict[str, Any]:
@@ -223,7 +229,8 @@ def _rng(rngs: Sequence[np.random.Generator | None], i: int) -> np.random.Genera
 class Lanes:
     """The per-lane arrays of N drives and the one path that starts episodes in them.
 
-    Arrays carry a lane axis: ``S`` (N, N_LANE), ``K`` (N, N_CONST), ``WORK``, ``BUF``
+    Arrays carry a lane axis: ``S`` (N, N_LANE), ``SI`` (N, N_ILANE), ``K`` (N, N_CONST),
+    ``KI`` (N, N_ICONST), ``WORK``, ``BUF``
     (N, cfg.n_buffer_rows, cap), ``SEG`` (N, n_seg, SEG_COLS), ``REC`` (N, action_period,
     N_REC), ``OBS`` (N, cfg.obs_layout.size) float32, ``OUT`` (N, N_OUT); ``BUF`` and ``SEG``
     grow (new arrays) when a lane needs more room, so take views of them again after
@@ -233,14 +240,16 @@ class Lanes:
     def __init__(self, cfg: EnvConfig, n: int):
         self.cfg = cfg
         self.n = n
-        self.S = np.zeros((n, K.N_LANE))
-        self.K = np.zeros((n, K.N_CONST))
+        self.S = K.LANE.zeros(n)
+        self.SI = K.ILANE.zeros(n)
+        self.K = K.CONST.zeros(n)
+        self.KI = K.ICONST.zeros(n)
         self.WORK = np.zeros((n, *WORK_SHAPE))
         self.BUF = np.zeros((n, cfg.n_buffer_rows, 1))
         self.SEG = np.zeros((n, 1, K.SEG_COLS))
         self.REC = np.zeros((n, cfg.action_period, L.N_REC))
         self.OBS = np.zeros((n, cfg.obs_layout.size), np.float32)
-        self.OUT = np.zeros((n, K.N_OUT))
+        self.OUT = K.OUT.zeros(n)
         self.ops = np.full((n, 2), np.nan)  # (speed_rpm, torque_nm) of each lane's episode
         self.overrides: list[dict[str, float] | None] = [None] * n
         self.load_steps: list[LoadStep | None] = [None] * n  # each lane's random load step
@@ -253,7 +262,7 @@ class Lanes:
             grown[:, :self.SEG.shape[1]] = self.SEG
             self.SEG = grown
         self.SEG[i, :len(seg)] = seg
-        self.S[i, K.S_NSEG] = len(seg)
+        self.SI[i, K.IS_NSEG] = len(seg)
 
     def _load(self, i: int, ls: LaneSetup) -> None:
         if ls.window > self.BUF.shape[2]:
@@ -261,7 +270,9 @@ class Lanes:
             grown[:, :, :self.BUF.shape[2]] = self.BUF
             self.BUF = grown
         self.S[i] = ls.s
+        self.SI[i] = ls.si
         self.K[i] = ls.k
+        self.KI[i] = ls.ki
         self._set_segments(i, ls.seg)
         self.BUF[i] = 0.0
         self.ops[i] = (ls.speed_rpm, ls.torque_nm)
@@ -271,11 +282,11 @@ class Lanes:
     def _preroll(self, lanes: np.ndarray) -> None:
         active = np.zeros(self.n, bool)
         active[lanes] = True
-        K.step_lanes(self.S, self.K, self.WORK, self.BUF, self.SEG, self.REC, self._zero,
-                     K.MODE_DQ, self.cfg.n_preroll, active, self.OBS, self.OUT)
+        K.step_lanes(self.S, self.SI, self.K, self.KI, self.WORK, self.BUF, self.SEG, self.REC,
+                     self._zero, K.MODE_DQ, self.cfg.n_preroll, active, self.OBS, self.OUT)
 
     def _failure(self, i: int, what: str) -> DivergenceError:
-        st = int(self.OUT[i, K.Q_STATUS])
+        st = int(self.SI[i, K.IS_STATUS])
         return DivergenceError(f"{what}: {L.STATUS_TEXT[st]}", self.REC[i].copy(), st)
 
     def start(self, lanes: Sequence[int] | np.ndarray,
@@ -300,19 +311,22 @@ class Lanes:
                 i = int(lanes[0])
                 self._load(i, setup_lane(cfg, _rng(rngs, i), op, load_step=False))
                 self._preroll(lanes[:1])
-                if self.OUT[i, K.Q_STATUS] != L.ST_OK:
+                if self.SI[i, K.IS_STATUS] != L.ST_OK:
                     raise self._failure(i, f"the pre-roll of scenario {cfg.scenario_name!r} "
                                            "failed")
-                w = int(self.S[i, K.S_W])
-                nseg = int(self.S[i, K.S_NSEG])
-                self._cache = (self.S[i].copy(), self.BUF[i, :, :w].copy(),
-                               self.SEG[i, :nseg].copy(), self.K[i].copy(), self.OBS[i].copy(),
-                               self.REC[i].copy(), self.OUT[i].copy(), self.ops[i].copy())
-            s, buf, seg, k, obs, rec, out, op0 = self._cache
+                w = int(self.SI[i, K.IS_W])
+                nseg = int(self.SI[i, K.IS_NSEG])
+                self._cache = (self.S[i].copy(), self.SI[i].copy(), self.BUF[i, :, :w].copy(),
+                               self.SEG[i, :nseg].copy(), self.K[i].copy(), self.KI[i].copy(),
+                               self.OBS[i].copy(), self.REC[i].copy(), self.OUT[i].copy(),
+                               self.ops[i].copy())
+            s, si, buf, seg, k, ki, obs, rec, out, op0 = self._cache
             self.S[lanes] = s
+            self.SI[lanes] = si
             self.BUF[lanes, :, :buf.shape[1]] = buf
             self.SEG[lanes, :len(seg)] = seg
             self.K[lanes] = k
+            self.KI[lanes] = ki
             self.OBS[lanes] = obs
             self.REC[lanes] = rec
             self.OUT[lanes] = out
@@ -337,7 +351,7 @@ class Lanes:
         pending = lanes
         for attempt in range(MAX_REDRAWS):
             self._preroll(pending)
-            pending = pending[self.OUT[pending, K.Q_STATUS] != L.ST_OK]
+            pending = pending[self.SI[pending, K.IS_STATUS] != L.ST_OK]
             if len(pending) == 0:
                 return
             if cfg.deterministic or op:

@@ -173,9 +173,9 @@ class IEDSVectorEnv(VectorEnv):
         reset_mask[lanes] = True
         self._reset_lanes(lanes, op)
         self._started = True
-        rows = self._ln.REC[self._lanes, self._ln.OUT[:, K.Q_LAST].astype(np.intp)]
+        rows = self._ln.REC[self._lanes, self._ln.SI[:, K.IS_LAST]]
         infos = self._infos(rows, reset_mask, np.zeros(self.num_envs, bool), reset_mask,
-                            self._ln.OUT, None)
+                            self._ln.OUT, self._ln.SI[:, K.IS_STATUS], None)
         return self._ln.OBS.copy(), infos
 
     def _reset_lanes(self, lanes: np.ndarray, op: Mapping[str, float]) -> None:
@@ -188,9 +188,10 @@ class IEDSVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------------- info ---
     def _infos(self, rows: np.ndarray, phys: np.ndarray, stepped: np.ndarray,
-               reset: np.ndarray, out: np.ndarray, records: np.ndarray | None
-               ) -> dict[str, Any]:
-        """Vector info from per-lane record rows (N, N_REC) and outputs (N, N_OUT).
+               reset: np.ndarray, out: np.ndarray, status: np.ndarray,
+               records: np.ndarray | None) -> dict[str, Any]:
+        """Vector info from per-lane record rows (N, N_REC), outputs (N, N_OUT) and status
+        (N,) int64.
 
         ``rows`` must be a fresh array (the info keeps views of it); ``phys``: lanes with
         physical signals; ``stepped``: lanes that stepped (reward_terms, termination);
@@ -210,7 +211,6 @@ class IEDSVectorEnv(VectorEnv):
         infos["_speed_rpm"] = phys
         infos["t"] = rows[:, L.R_T]
         infos["_t"] = phys
-        status = out[:, K.Q_STATUS]
         failed = stepped & (status != L.ST_OK)
         infos["diverged"] = failed
         infos["_diverged"] = phys
@@ -231,7 +231,7 @@ class IEDSVectorEnv(VectorEnv):
                     reason[i] = L.STATUS_TEXT[int(status[i])]
                 infos["termination_reason"] = reason
                 infos["_termination_reason"] = failed
-                infos["status"] = status.astype(np.int64)
+                infos["status"] = status.copy()
                 infos["_status"] = failed
             if records is not None:
                 if n_stepped < n:
@@ -316,10 +316,10 @@ class IEDSVectorEnv(VectorEnv):
             reset_now = self._FALSE.copy()
             active = self._TRUE.copy()
         ln = self._ln
-        K.step_lanes(ln.S, ln.K, ln.WORK, ln.BUF, ln.SEG, ln.REC, a,
+        K.step_lanes(ln.S, ln.SI, ln.K, ln.KI, ln.WORK, ln.BUF, ln.SEG, ln.REC, a,
                      cfg.kernel_mode, cfg.action_period, active, self._ln.OBS, self._ln.OUT)
         out = self._ln.OUT
-        status = out[:, K.Q_STATUS]
+        status = ln.SI[:, K.IS_STATUS]
         rewards = out[:, K.Q_REWARD].copy()
         if n_reset:
             self._elapsed[active] += 1
@@ -333,28 +333,30 @@ class IEDSVectorEnv(VectorEnv):
         if cfg.action_period == 1:
             rows = self._ln.REC[:, 0, :].copy()
         else:
-            rows = self._ln.REC[self._lanes, out[:, K.Q_LAST].astype(np.intp)]
+            rows = self._ln.REC[self._lanes, ln.SI[:, K.IS_LAST]]
         records = self._ln.REC.copy() if cfg.record_periods else None
         if self._hist is not None:
             self._push_history(active)
         done = terminated | truncated
         if mode is AutoresetMode.SAME_STEP and np.count_nonzero(done):
             out_step = out.copy()
+            status_step = status.copy()
             final_obs = np.full(n, None, dtype=object)
             for i in np.flatnonzero(done):
                 final_obs[i] = self._ln.OBS[i].copy()
             final_info = self._infos(rows.copy(), done, done, self._FALSE.copy(), out_step,
-                                     records.copy() if records is not None else None)
+                                     status_step, records.copy() if records is not None else None)
             lanes = np.flatnonzero(done)
             self._reset_lanes(lanes, {})
-            rows[lanes] = self._ln.REC[lanes, self._ln.OUT[lanes, K.Q_LAST].astype(np.intp)]
-            infos = self._infos(rows, self._TRUE.copy(), active & ~done, done, out_step, records)
+            rows[lanes] = self._ln.REC[lanes, self._ln.SI[lanes, K.IS_LAST]]
+            infos = self._infos(rows, self._TRUE.copy(), active & ~done, done, out_step,
+                                status_step, records)
             infos["final_obs"] = final_obs
             infos["_final_obs"] = done.copy()
             infos["final_info"] = final_info
             infos["_final_info"] = done.copy()
         else:
-            infos = self._infos(rows, self._TRUE.copy(), active, reset_now, out, records)
+            infos = self._infos(rows, self._TRUE.copy(), active, reset_now, out, status, records)
             if mode is AutoresetMode.NEXT_STEP:
                 self._autoreset = done
         return self._ln.OBS.copy(), rewards, terminated, truncated, infos
@@ -365,7 +367,7 @@ class IEDSVectorEnv(VectorEnv):
         assert hist is not None  # called with rendering on only
         te = self._ln.REC[:, :, L.R_TE]
         for i in np.flatnonzero(active):
-            hist.push(int(i), te[i, :int(self._ln.OUT[i, K.Q_NDONE])])
+            hist.push(int(i), te[i, :int(self._ln.SI[i, K.IS_NDONE])])
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """The recent Te trace and its spectrum of every lane as RGB frames.

@@ -23,13 +23,14 @@ from . import layout as L
 
 
 @njit(cache=True, inline="always")
-def mesh_force(x, p, base: int, nc: int, ip: int, ig: int, sp: int, sg: int, aux, a_idx: int,
-               s: float, c: float):
+def mesh_force(x, p, ip, base: int, ibase: int, nc: int, jp: int, jg: int, sp: int, sg: int,
+               aux, a_idx: int, s: float, c: float):
     """Dynamic mesh force F (N), its direction (nx, ny, nz) and the mesh deflection (m).
 
     Eq. 12 (stiffness), 13 (damping), 14 (transmission error), 15 (backlash), 16-17.
-    ``ip``/``ig`` are torsional DOF indices of driving/driven gear, ``sp``/``sg`` their shafts,
-    ``nc`` the parameter index of the coast-flank line of action, ``s``/``c`` the sine and
+    ``base``/``ibase`` are the mesh's blocks in ``p`` and ``ip`` (layout.MESH, IMESH), ``jp``/``jg``
+    the torsional DOF indices of driving/driven gear, ``sp``/``sg`` their shafts, ``nc`` the
+    parameter index of the coast-flank line of action, ``s``/``c`` the sine and
     cosine of the mesh phase z theta_p (:func:`mesh_sincos`). Each flank has its own line
     of action, used for both the projection and the force (each flank derives from its own
     potential, so the coupling stays symmetric): the drive flank when the deflection along it
@@ -43,9 +44,9 @@ def mesh_force(x, p, base: int, nc: int, ip: int, ig: int, sp: int, sg: int, aux
         drive-flank deflection clipped to [-b, b] when neither is (|value| <= b exactly when
         the mesh has lost contact).
     """
-    th_p = x[L.X_TH0 + ip]
-    w_p = x[L.X_OM0 + ip]
-    z = p[base + L.M_Z]
+    th_p = x[L.X_TH0 + jp]
+    w_p = x[L.X_OM0 + jp]
+    z = ip[ibase + L.IM_Z]
     km = p[base + L.M_KM] * (1.0 + p[base + L.M_S] * (s * p[base + L.M_CPHI]
                                                        + c * p[base + L.M_SPHI]))
     ea = p[base + L.M_EA]
@@ -62,8 +63,8 @@ def mesh_force(x, p, base: int, nc: int, ip: int, ig: int, sp: int, sg: int, aux
     dvy = x[vp + 1] - x[vg + 1]
     dvz = x[vp + 2] - x[vg + 2]
     # torsional parts; the sums below keep eq. 17's order of terms (same rounding as before)
-    rot = p[base + L.M_RBP] * th_p - p[base + L.M_RBG] * x[L.X_TH0 + ig]
-    drot = p[base + L.M_RBP] * w_p - p[base + L.M_RBG] * x[L.X_OM0 + ig]
+    rot = p[base + L.M_RBP] * th_p - p[base + L.M_RBG] * x[L.X_TH0 + jg]
+    drot = p[base + L.M_RBP] * w_p - p[base + L.M_RBG] * x[L.X_OM0 + jg]
     b = p[base + L.M_B]
     nx = p[base + L.M_NX]
     ny = p[base + L.M_NY]
@@ -89,33 +90,34 @@ def mesh_force(x, p, base: int, nc: int, ip: int, ig: int, sp: int, sg: int, aux
 
 
 @njit(cache=True, inline="always")
-def mesh_sincos(x, p) -> tuple[float, float, float, float]:
+def mesh_sincos(x, ip) -> tuple[float, float, float, float]:
     """Sine and cosine of the two mesh phases z theta_p, (s1, c1, s2, c2): from the driving
-    gears' angles, so they stay exact when the speed varies.
+    gears' angles, so they stay exact when the speed varies (z: the teeth in ``ip``).
     """
-    ph1 = p[L.P_MESH1 + L.M_Z] * x[L.X_TH0 + L.MESH1_P]
-    ph2 = p[L.P_MESH2 + L.M_Z] * x[L.X_TH0 + L.MESH2_P]
+    ph1 = ip[L.IP_MESH1 + L.IM_Z] * x[L.X_TH0 + L.MESH1_P]
+    ph2 = ip[L.IP_MESH2 + L.IM_Z] * x[L.X_TH0 + L.MESH2_P]
     return math.sin(ph1), math.cos(ph1), math.sin(ph2), math.cos(ph2)
 
 
 @njit(cache=True, inline="always")
-def mechanical_derivs(x, te: float, ext, p, dx, aux):
+def mechanical_derivs(x, te: float, ext, p, ip, dx, aux):
     """Accelerations of the 8 torsional and 9 planar DOF into dx; forces into aux.
 
     Args:
         x: state (36,), SI.
         te: electromagnetic torque on the rotor, N·m.
         ext: external torques on the 8 torsional DOF (8,), N·m.
-        p: parameter vector.
+        p: parameter vector (layout.P_*).
+        ip: integer parameters (layout.IP_*).
         dx: derivative output (36,); entries X_TH0.. and X_U0.. are the velocities.
         aux: auxiliary outputs (N_AUX,).
     """
-    s1, c1, s2, c2 = mesh_sincos(x, p)
-    mechanical_derivs_at(x, te, ext, p, dx, aux, s1, c1, s2, c2)
+    s1, c1, s2, c2 = mesh_sincos(x, ip)
+    mechanical_derivs_at(x, te, ext, p, ip, dx, aux, s1, c1, s2, c2)
 
 
 @njit(cache=True, inline="always")
-def mechanical_derivs_at(x, te: float, ext, p, dx, aux, s1: float, c1: float, s2: float,
+def mechanical_derivs_at(x, te: float, ext, p, ip, dx, aux, s1: float, c1: float, s2: float,
                          c2: float):
     """:func:`mechanical_derivs` with the sine and cosine of the two mesh phases given
     (the multirate integrator advances them by rotation instead of evaluating them).
@@ -126,10 +128,10 @@ def mechanical_derivs_at(x, te: float, ext, p, dx, aux, s1: float, c1: float, s2
         dx[L.X_U0 + i] = x[L.X_V0 + i]
     th = L.X_TH0
     om = L.X_OM0
-    f1, n1x, n1y, n1z = mesh_force(x, p, L.P_MESH1, L.P_NC1, L.MESH1_P, L.MESH1_G, 0, 1, aux,
-                                   L.A_DELTA1, s1, c1)
-    f2, n2x, n2y, n2z = mesh_force(x, p, L.P_MESH2, L.P_NC2, L.MESH2_P, L.MESH2_G, 1, 2, aux,
-                                   L.A_DELTA2, s2, c2)
+    f1, n1x, n1y, n1z = mesh_force(x, p, ip, L.P_MESH1, L.IP_MESH1, L.P_NC1, L.MESH1_P,
+                                   L.MESH1_G, 0, 1, aux, L.A_DELTA1, s1, c1)
+    f2, n2x, n2y, n2z = mesh_force(x, p, ip, L.P_MESH2, L.IP_MESH2, L.P_NC2, L.MESH2_P,
+                                   L.MESH2_G, 1, 2, aux, L.A_DELTA2, s2, c2)
     # shaft torques (spring-damper elements of eq. 11)
     t1 = p[L.P_K1] * (x[th] - x[th + 1]) + p[L.P_C1] * (x[om] - x[om + 1])
     t2 = p[L.P_K2] * (x[th + 2] - x[th + 3]) + p[L.P_C2] * (x[om + 2] - x[om + 3])

@@ -41,20 +41,23 @@ def mean_inverter_error_dq(p: np.ndarray, i_d: float, i_q: float, n: int = 4096)
     return float(ed.mean()), float(eq.mean())
 
 
-def equilibrium(p: np.ndarray, omega_m: float, torque: float, theta_m: float = 0.0):
+def equilibrium(p: np.ndarray, ip: np.ndarray, omega_m: float, torque: float,
+                theta_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """State and controller vectors in static equilibrium.
 
     Args:
-        p: lowered parameters.
+        p: lowered parameters (layout.P_*).
+        ip: lowered integer parameters (layout.IP_*).
         omega_m: motor speed, rad/s.
         torque: motor-side load torque = mean electromagnetic torque, N·m.
         theta_m: initial rotor angle, rad.
 
     Returns:
-        (x (36,), c (N_CTRL,)).
+        (x (36,), c (N_CTRL,), ic (N_ICTRL,) int64: period 0, voltage limit not active).
     """
-    x = np.zeros(L.N_STATE)
-    c = np.zeros(L.N_CTRL)
+    x = L.STATE.zeros()
+    c = L.CTRL.zeros()
+    ic = L.ICTRL.zeros()
     th, om = L.X_TH0, L.X_OM0
     m1, m2 = L.P_MESH1, L.P_MESH2
     r1p, r1g = p[m1 + L.M_RBP], p[m1 + L.M_RBG]
@@ -77,8 +80,8 @@ def equilibrium(p: np.ndarray, omega_m: float, torque: float, theta_m: float = 0
                         f2 * n2 / p[L.P_KB0 + 2]])
     x[L.X_U0:L.X_U0 + 9] = u
 
-    def mesh_static(base, th_p, f):
-        z = p[base + L.M_Z]
+    def mesh_static(base, ibase, th_p, f):
+        z = ip[ibase + L.IM_Z]
         s, co = math.sin(z * th_p), math.cos(z * th_p)
         km = p[base + L.M_KM] * (1.0 + p[base + L.M_S] * (s * p[base + L.M_CPHI]
                                                           + co * p[base + L.M_SPHI]))
@@ -88,17 +91,17 @@ def equilibrium(p: np.ndarray, omega_m: float, torque: float, theta_m: float = 0
 
     x[th] = theta_m
     x[th + 1] = theta_m - torque / p[L.P_K1]
-    d1, e1 = mesh_static(m1, x[th + 1], f1)
+    d1, e1 = mesh_static(m1, L.IP_MESH1, x[th + 1], f1)
     x[th + 2] = (r1p * x[th + 1] + n1 @ (u[0:3] - u[3:6]) - e1 - d1) / r1g
     x[th + 3] = x[th + 2] - t2 / p[L.P_K2]
-    d2, e2 = mesh_static(m2, x[th + 3], f2)
+    d2, e2 = mesh_static(m2, L.IP_MESH2, x[th + 3], f2)
     x[th + 4] = (r2p * x[th + 3] + n2 @ (u[3:6] - u[6:9]) - e2 - d2) / r2g
     x[th + 5] = x[th + 6] = x[th + 4] - 0.5 * t4 / p[L.P_KS]
     x[th + 7] = x[th + 5] - 0.5 * t4 / p[L.P_KW]
     # currents and controller: the references the FOC computes for this torque and speed
-    pp = p[L.P_POLE_PAIRS]
+    pp = ip[L.IP_POLE_PAIRS]
     w_e = pp * omega_m
-    i_d, i_q, _ = current_references(torque, w_e, p)
+    i_d, i_q, _ = current_references(torque, w_e, p, ip)
     x[L.X_ID], x[L.X_IQ] = i_d, i_q
     ed, eq = mean_inverter_error_dq(p, i_d, i_q)
     c[L.C_INT_W] = torque
@@ -114,7 +117,7 @@ def equilibrium(p: np.ndarray, omega_m: float, torque: float, theta_m: float = 0
     c[L.C_WREF] = omega_m
     c[L.C_ID_REF] = i_d
     c[L.C_IQ_REF] = i_q
-    return x, c
+    return x, c, ic
 
 
 def load_torque_at_body(p: np.ndarray, torque: float) -> float:

@@ -2,7 +2,7 @@
 commanded voltage and the external torques held and the inverter error evaluated continuously
 from the instantaneous phase currents.
 
-Two schemes (``layout.INTEGRATORS``, chosen by ``p[P_INTEGRATOR]``):
+Two schemes (``layout.INTEGRATORS``, chosen by ``ip[IP_INTEGRATOR]``):
 
 * ``"multirate"`` (default): the two electrical states take classical RK4 steps of 2 dt (the
   rotor angle and speed at the stages predicted to second order from the mechanical state at
@@ -48,13 +48,13 @@ N_MECH = 17
 
 
 @njit(**_FAST)
-def _drivetrain(x, te: float, ext, p, dx, aux, s1: float, c1: float, s2: float,
+def _drivetrain(x, te: float, ext, p, ip, dx, aux, s1: float, c1: float, s2: float,
                 c2: float) -> None:
     """``drivetrain.mechanical_derivs_at`` as one compiled function, for the once-per-period
     evaluations (an inlined copy at each call site multiplies numba's compile time; the hot
     loops keep theirs inlined: a call with array arguments costs far more than the inlining).
     """
-    mechanical_derivs_at(x, te, ext, p, dx, aux, s1, c1, s2, c2)
+    mechanical_derivs_at(x, te, ext, p, ip, dx, aux, s1, c1, s2, c2)
 
 
 # Largest increment, rad, that :func:`turn` rotates by; past it the angle is evaluated.
@@ -88,7 +88,7 @@ def turn(s: float, c: float, d: float, phi: float) -> tuple[float, float]:
 
 
 @njit(**_FAST)
-def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
+def rhs(x, u_a: float, u_b: float, ext, p, ip, dx, aux) -> None:
     """Time derivative of the state, with held alpha-beta command and external torques.
 
     Args:
@@ -98,23 +98,25 @@ def rhs(x, u_a: float, u_b: float, ext, p, dx, aux) -> None:
         u_b: beta voltage commanded, V (likewise).
         ext: external torques on the 8 torsional DOF (8,), N·m.
         p: parameter vector (layout.P_*).
+        ip: integer parameters (layout.IP_*).
         dx: output derivative (36,).
         aux: output auxiliaries (layout.N_AUX,): Te, mesh and bearing forces, deflections.
     """
-    pp = p[L.P_POLE_PAIRS]
+    pp = ip[L.IP_POLE_PAIRS]
     th_e = pp * x[L.X_TH0]
     w_e = pp * x[L.X_OM0]
     i_d = x[L.X_ID]
     i_q = x[L.X_IQ]
     dx[L.X_ID], dx[L.X_IQ] = electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th_e),
                                                math.cos(th_e), w_e, p)
-    te = torque(i_d, i_q, p)
+    te = torque(i_d, i_q, p, ip)
     aux[L.A_TE] = te
-    mechanical_derivs(x, te, ext, p, dx, aux)
+    mechanical_derivs(x, te, ext, p, ip, dx, aux)
 
 
 @njit(**_FAST)
-def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, aux0) -> int:
+def rk4_period(x, u_a: float, u_b: float, ext, p, ip, n_sub: int, dt: float, work,
+               aux0) -> int:
     """Advance x in place by n_sub RK4 steps; aux0 gets the auxiliaries at the period start,
     ``work[_W_K1_0]`` the derivative there, ``work[_W_AUX]`` the auxiliaries at the final
     state (its mesh deflections are what the divergence check reads).
@@ -132,7 +134,7 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
     b1 = p[L.P_MESH1 + L.M_B]
     b2 = p[L.P_MESH2 + L.M_B]
     for k in range(n_sub):
-        rhs(x, u_a, u_b, ext, p, k1, aux)
+        rhs(x, u_a, u_b, ext, p, ip, k1, aux)
         if k == 0:
             for i in range(L.N_AUX):
                 aux0[i] = aux[i]
@@ -144,27 +146,27 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, n_sub: int, dt: float, work, a
         h2 = 0.5 * dt
         for i in range(n):
             xt[i] = x[i] + h2 * k1[i]
-        rhs(xt, u_a, u_b, ext, p, k2, aux)
+        rhs(xt, u_a, u_b, ext, p, ip, k2, aux)
         for i in range(n):
             xt[i] = x[i] + h2 * k2[i]
-        rhs(xt, u_a, u_b, ext, p, k3, aux)
+        rhs(xt, u_a, u_b, ext, p, ip, k3, aux)
         for i in range(n):
             xt[i] = x[i] + dt * k3[i]
-        rhs(xt, u_a, u_b, ext, p, k4, aux)
+        rhs(xt, u_a, u_b, ext, p, ip, k4, aux)
         h6 = dt / 6.0
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
     # the mesh deflections of the final state (the last evaluation above was a stage)
-    s1, c1, s2, c2 = mesh_sincos(x, p)
-    _drivetrain(x, torque(x[L.X_ID], x[L.X_IQ], p), ext, p, k1, aux, s1, c1, s2, c2)
+    s1, c1, s2, c2 = mesh_sincos(x, ip)
+    _drivetrain(x, torque(x[L.X_ID], x[L.X_IQ], p, ip), ext, p, ip, k1, aux, s1, c1, s2, c2)
     return loss
 
 
 @njit(**_FAST)
-def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
+def multirate_period(x, u_a: float, u_b: float, ext, p, ip, work, aux0) -> int:
     """Advance x in place over one control period with the multirate scheme (module
-    docstring): ``n_e = p[P_NSUB_E]`` electrical RK4 steps, each spanning ``m`` of the
-    ``n_m = p[P_NSUB_M]`` mechanical velocity-Verlet steps (n_m = n_e m).
+    docstring): ``n_e = ip[IP_NSUB_E]`` electrical RK4 steps, each spanning ``m`` of the
+    ``n_m = ip[IP_NSUB_M]`` mechanical velocity-Verlet steps (n_m = n_e m).
 
     Outputs as :func:`rk4_period`: aux0 and ``work[_W_K1_0]`` at the period start,
     ``work[_W_AUX]`` at the final state; returns the mechanical steps that start with a mesh
@@ -174,22 +176,22 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
     vh = work[_W_K2]  # velocities after the first half kick (X_OM0.., X_V0.. entries used)
     ke = work[_W_K4]  # the electrical stage derivatives: d in [0:4], q in [4:8]
     aux = work[_W_AUX, :L.N_AUX]
-    n_e = int(p[L.P_NSUB_E])
-    n_m = int(p[L.P_NSUB_M])
+    n_e = ip[L.IP_NSUB_E]
+    n_m = ip[L.IP_NSUB_M]
     m = n_m // n_e
     he = p[L.P_TS] / n_e
     h = he / m
-    pp = p[L.P_POLE_PAIRS]
+    pp = ip[L.IP_POLE_PAIRS]
     b1 = p[L.P_MESH1 + L.M_B]
     b2 = p[L.P_MESH2 + L.M_B]
     # the sine and cosine of the mesh phases: evaluated here, then advanced by rotation with
     # each drift (the phase increment z h v is small; reset every period)
-    z1 = p[L.P_MESH1 + L.M_Z]
-    z2 = p[L.P_MESH2 + L.M_Z]
-    sm1, cm1, sm2, cm2 = mesh_sincos(x, p)
+    z1 = ip[L.IP_MESH1 + L.IM_Z]
+    z2 = ip[L.IP_MESH2 + L.IM_Z]
+    sm1, cm1, sm2, cm2 = mesh_sincos(x, ip)
     # the period start: records, and the acceleration the first kick uses
-    te0 = torque(x[L.X_ID], x[L.X_IQ], p)
-    _drivetrain(x, te0, ext, p, dx, aux, sm1, cm1, sm2, cm2)
+    te0 = torque(x[L.X_ID], x[L.X_IQ], p, ip)
+    _drivetrain(x, te0, ext, p, ip, dx, aux, sm1, cm1, sm2, cm2)
     aux[L.A_TE] = te0
     for i in range(L.N_AUX):
         aux0[i] = aux[i]
@@ -257,7 +259,8 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, work, aux0) -> int:
                             z1 * x[L.X_TH0 + L.MESH1_P])
             sm2, cm2 = turn(sm2, cm2, z2 * h * vh[L.X_OM0 + L.MESH2_P],
                             z2 * x[L.X_TH0 + L.MESH2_P])
-            mechanical_derivs_at(x, torque(i_ds, i_qs, p), ext, p, dx, aux, sm1, cm1, sm2, cm2)
+            mechanical_derivs_at(x, torque(i_ds, i_qs, p, ip), ext, p, ip, dx, aux, sm1, cm1,
+                                 sm2, cm2)
             for j in range(8):
                 x[L.X_OM0 + j] = vh[L.X_OM0 + j] + 0.5 * h * dx[L.X_OM0 + j]
             for j in range(9):
@@ -292,27 +295,28 @@ def check_state(x, p, aux) -> int:
 
 
 @njit(cache=True)
-def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
+def step_period(x, c, ic, p, ip, comp_d: float, comp_q: float, ext, rec, work) -> int:
     """One control period: FOC update at its start, then the sub-steps of the scheme named by
-    ``p[P_INTEGRATOR]`` with the command and the external torques held.
+    ``ip[IP_INTEGRATOR]`` with the command and the external torques held; ``ic[IC_K]``
+    counts the period.
 
     ``rec`` (N_REC,) receives the signals sampled at the period start (t_k = k T_s): true and
     sampled currents, Te, forces, accelerations. Returns a status code (layout.ST_*).
     """
     c[L.C_TFF] = ext[L.E_TFF]
-    control_update(x, c, p, comp_d, comp_q)
+    control_update(x, c, ic, p, ip, comp_d, comp_q)
     ts = p[L.P_TS]
     dt = p[L.P_DT]
     rec[L.R_ID] = x[L.X_ID]
     rec[L.R_IQ] = x[L.X_IQ]
     aux0 = work[_W_AUX0, :L.N_AUX]
-    if p[L.P_INTEGRATOR] == L.I_RK4:
+    if ip[L.IP_INTEGRATOR] == L.I_RK4:
         # n_sub: the validated T_s / dt, set once by IEDSParams.lower
-        loss = rk4_period(x, c[L.C_UA], c[L.C_UB], ext, p, int(p[L.P_NSUB]), dt, work, aux0)
+        loss = rk4_period(x, c[L.C_UA], c[L.C_UB], ext, p, ip, ip[L.IP_NSUB], dt, work, aux0)
     else:
-        loss = multirate_period(x, c[L.C_UA], c[L.C_UB], ext, p, work, aux0)
+        loss = multirate_period(x, c[L.C_UA], c[L.C_UB], ext, p, ip, work, aux0)
     k1_0 = work[_W_K1_0]
-    rec[L.R_T] = c[L.C_K] * ts
+    rec[L.R_T] = ic[L.IC_K] * ts
     rec[L.R_TE] = aux0[L.A_TE]
     rec[L.R_ID_M] = c[L.C_ID_M]
     rec[L.R_IQ_M] = c[L.C_IQ_M]
@@ -332,21 +336,23 @@ def step_period(x, c, p, comp_d: float, comp_q: float, ext, rec, work) -> int:
     rec[L.R_ID_REF] = c[L.C_ID_REF]
     rec[L.R_IQ_REF] = c[L.C_IQ_REF]
     rec[L.R_TE_EST] = c[L.C_TE_EST]
-    c[L.C_K] += 1.0
+    ic[L.IC_K] += 1
     st = check_state(x, p, work[_W_AUX])  # the auxiliaries of the final state
     if st == L.ST_OK:
-        sample_into(x, c, p)  # the sample at t_(k+1): what the observation and next update see
+        sample_into(x, c, p, ip)  # the sample at t_(k+1): what the observation and next update see
     return st
 
 
 @njit(cache=True)
-def run_lane(x, c, p, comp, ext, rec, work) -> tuple[int, int]:
+def run_lane(x, c, ic, p, ip, comp, ext, rec, work) -> tuple[int, int]:
     """Run n control periods of one drive (n = comp.shape[0]).
 
     Args:
         x: state (36,), updated in place.
         c: controller state (N_CTRL,), updated in place.
+        ic: the controller's integer state (N_ICTRL,) int64, updated in place.
         p: parameters (N_PARAMS,).
+        ip: integer parameters (N_IPARAMS,) int64.
         comp: compensation voltage per period (n, 2), V (d, q).
         ext: external torques per period (n, 8), N·m.
         rec: records (n, N_REC), written row by row.
@@ -358,17 +364,18 @@ def run_lane(x, c, p, comp, ext, rec, work) -> tuple[int, int]:
     """
     n = comp.shape[0]
     for k in range(n):
-        st = step_period(x, c, p, comp[k, 0], comp[k, 1], ext[k], rec[k], work)
+        st = step_period(x, c, ic, p, ip, comp[k, 0], comp[k, 1], ext[k], rec[k], work)
         if st != L.ST_OK:
             return k + 1, st
     return n, L.ST_OK
 
 
 @njit(cache=True, parallel=True)
-def run_batch(X, C, P, comp, ext, rec, work, n_done, status) -> None:
+def run_batch(X, C, IC, P, IP, comp, ext, rec, work, n_done, status) -> None:
     """``run_lane`` over N lanes in parallel; arrays carry a leading lane axis.
 
-    X (N, 36), C (N, N_CTRL), P (N, N_PARAMS), comp (N, n, 2), ext (N, n, 8),
+    X (N, 36), C (N, N_CTRL), IC (N, N_ICTRL) int64, P (N, N_PARAMS), IP (N, N_IPARAMS) int64,
+    comp (N, n, 2), ext (N, n, 8),
     rec (N, n, N_REC), work (N, *WORK_SHAPE), n_done and status (N,) int64 outputs.
     Lanes with a non-zero status on entry are skipped (they stay terminated).
     """
@@ -376,6 +383,6 @@ def run_batch(X, C, P, comp, ext, rec, work, n_done, status) -> None:
         if status[i] != L.ST_OK:
             n_done[i] = 0
             continue
-        nd, st = run_lane(X[i], C[i], P[i], comp[i], ext[i], rec[i], work[i])
+        nd, st = run_lane(X[i], C[i], IC[i], P[i], IP[i], comp[i], ext[i], rec[i], work[i])
         n_done[i] = nd
         status[i] = st

@@ -1,20 +1,29 @@
-"""Layouts of the flat float64 arrays shared by the kernels.
+"""Layouts of the flat arrays shared by the kernels.
 
-The arrays: state, controller, parameters, records and auxiliaries.
+The float64 arrays: state, controller, parameters, records and auxiliaries; the int64 arrays:
+the integer parameters (pole pairs, teeth, sub-step counts, integrator and option codes) and
+the controller's integer state (period index, saturation flag).
 
-Each layout is one declared list of slots (name, size, unit, description); offsets are
-allocated in declaration order, so adding a slot is one line here and nothing else moves by
-hand. The kernels keep flat contiguous arrays (cheap to batch, like MuJoCo's ``mjData``) and
-index them through the module-level integer constants below (``X_ID``, ``P_RS``, ``R_TE``,
-...), which numba freezes as compile-time constants. Python code reads the same arrays through
-named views instead of raw column slices::
+Each layout is one declared list of slots (name, size, unit, description) over one flat
+array of one scalar type; offsets are allocated in declaration order, so adding a slot is one
+line here and nothing else moves by hand. A quantity that is an integer goes to an int64
+layout (``IPARAMS``, ``ICTRL``, ``IMESH``): it is stored exactly, cannot pick up a fraction,
+and a kernel that reads it gets an integer (loop counts, codes) without a cast. The kernels
+keep flat contiguous arrays (cheap to batch, like MuJoCo's ``mjData``, which also keeps its
+integer and real fields in separate arrays): the parameters reach them as the pair ``(p, ip)``
+(float64, int64), the controller state as ``(c, ic)``. They index the arrays through the
+module-level integer constants below (``X_ID``, ``P_RS``, ``IP_POLE_PAIRS``, ``IC_K``, ...),
+which numba freezes as compile-time constants; the prefix names the array (``P_`` indexes
+``p``, ``IP_`` indexes ``ip``). Python code reads the same arrays through named views instead
+of raw column slices::
 
     RECORD.view(rec)["F_bearing"]   # (n, 9) bearing forces, N, a view into rec
     PARAMS.view(p)["mesh1"]["k_mean"]
+    IPARAMS.view(ip)["mesh1"]["z_p"]
 
-Integer quantities (pole pairs, teeth, counters, status) are stored as float64, exactly
-representable up to 2**53; their slots are declared with ``kind="i"`` so that the views and
-the docs show them as integers.
+The records stay one float64 array although one column counts sub-steps
+(``contact_loss``): they are the per-sample signals every analysis slices by time, and a
+count below 2**53 is exact in float64.
 """
 
 from __future__ import annotations
@@ -23,40 +32,52 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: The scalar types a layout's flat array may have.
+SCALARS = (np.float64, np.int64)
+#: What ``Layout.full`` fills an int64 array with by default: no slot legitimately holds it,
+#: so a slot left unwritten is found (the float64 arrays use NaN).
+INT_UNSET = np.iinfo(np.int64).min
+
 
 @dataclass(frozen=True)
 class Slot:
-    """One declared slot of a layout: ``size`` consecutive float64 entries from ``offset``."""
+    """One declared slot of a layout: ``size`` consecutive entries from ``offset``."""
 
     name: str
     offset: int
     size: int
     unit: str
     doc: str
-    kind: str  # "f" (real) or "i" (an integer stored as float64)
     sub: Layout | None = None  # a nested block (the mesh block inside the parameters)
 
 
 class Layout:
-    """An ordered list of slots over one flat float64 vector; offsets are allocated on ``add``."""
+    """An ordered list of slots over one flat vector of ``scalar`` (float64 or int64);
+    offsets are allocated on ``add``.
+    """
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, scalar: type = np.float64):
+        if scalar not in SCALARS:
+            raise ValueError(f"layout {name}: scalar = {scalar!r} must be one of {SCALARS}")
         self.name = name
+        self.scalar = np.dtype(scalar)
         self.slots: list[Slot] = []
         self.size = 0
 
-    def add(self, name: str, unit: str, doc: str = "", size: int = 1, kind: str = "f",
+    def add(self, name: str, unit: str, doc: str = "", size: int = 1,
             sub: Layout | None = None) -> int:
         """Declare the next slot and return its offset."""
         if sub is not None:
+            if sub.scalar != self.scalar:
+                raise ValueError(f"layout {self.name}: slot {name!r}: block {sub.name} holds "
+                                 f"{sub.scalar}, this layout {self.scalar}")
             size = sub.size
         if any(s.name == name for s in self.slots):
             raise ValueError(f"layout {self.name}: slot {name!r} declared twice")
-        if size < 1 or kind not in ("f", "i"):
-            raise ValueError(f"layout {self.name}: slot {name!r}: size {size} must be >= 1 and "
-                             f"kind {kind!r} one of 'f', 'i'")
+        if size < 1:
+            raise ValueError(f"layout {self.name}: slot {name!r}: size {size} must be >= 1")
         off = self.size
-        self.slots.append(Slot(name, off, size, unit, doc, kind, sub))
+        self.slots.append(Slot(name, off, size, unit, doc, sub))
         self.size += size
         return off
 
@@ -76,23 +97,44 @@ class Layout:
             if s.sub is not None:
                 fields.append((s.name, s.sub.dtype))
             elif s.size == 1:
-                fields.append((s.name, np.float64))
+                fields.append((s.name, self.scalar))
             else:
-                fields.append((s.name, np.float64, (s.size,)))
+                fields.append((s.name, self.scalar, (s.size,)))
         return np.dtype(fields)
 
     def view(self, a: np.ndarray) -> np.ndarray:
-        """Named view of ``a`` (..., size) float64, C-contiguous in its last axis.
-
-        A structured array of shape ``a.shape[:-1]`` sharing a's memory (writes go through).
+        """Named view of ``a`` (..., size) of this layout's scalar, C-contiguous in its last
+        axis: a structured array of shape ``a.shape[:-1]`` sharing a's memory (writes go
+        through).
         """
-        if a.dtype != np.float64 or a.shape[-1] != self.size or a.strides[-1] != 8:
-            raise ValueError(f"layout {self.name}: need a float64 array with a contiguous last "
-                             f"axis of {self.size}, got dtype {a.dtype}, shape {a.shape}")
+        if a.dtype != self.scalar or a.shape[-1] != self.size or a.strides[-1] != 8:
+            raise ValueError(f"layout {self.name}: need an array of {self.scalar} with a "
+                             f"contiguous last axis of {self.size}, got dtype {a.dtype}, shape "
+                             f"{a.shape}")
         return a.view(self.dtype)[..., 0]
 
+    def full(self, *lead: int, fill: float | int | None = None) -> np.ndarray:
+        """A new array (*lead, size) of this layout's scalar filled with ``fill`` (default:
+        NaN for float64, INT_UNSET for int64, the markers of an unwritten slot).
+        """
+        if fill is None:
+            fill = INT_UNSET if self.scalar == np.int64 else np.nan
+        return np.full((*lead, self.size), fill, dtype=self.scalar)
+
+    def zeros(self, *lead: int) -> np.ndarray:
+        """A new zero array (*lead, size) of this layout's scalar."""
+        return np.zeros((*lead, self.size), dtype=self.scalar)
+
+    def unset(self, a: np.ndarray) -> list[str]:
+        """Names of the entries of ``a`` (size,) still holding the unwritten marker of
+        :meth:`full` (or, for float64, any non-finite value).
+        """
+        bad = a == INT_UNSET if self.scalar == np.int64 else ~np.isfinite(a)
+        names = self.names()
+        return [names[i] for i in np.flatnonzero(bad)]
+
     def names(self) -> list[str]:
-        """One name per float64 entry (``theta[3]`` for entry 3 of slot ``theta``)."""
+        """One name per entry (``theta[3]`` for entry 3 of slot ``theta``)."""
         out = []
         for s in self.slots:
             if s.sub is not None:
@@ -140,11 +182,15 @@ C_VD = CTRL.add("v_d", "V", "d voltage command (after the limit)")
 C_VQ = CTRL.add("v_q", "V", "q voltage command (after the limit)")
 C_COMP_D = CTRL.add("comp_d", "V", "harmonic compensation voltage applied (input), d")
 C_COMP_Q = CTRL.add("comp_q", "V", "harmonic compensation voltage applied (input), q")
-C_SAT = CTRL.add("sat", "-", "1 when the voltage limit was active this period", kind="i")
-C_K = CTRL.add("k", "-", "index of the current control period (time = k T_s)", kind="i")
 C_TE_EST = CTRL.add("Te_est", "N·m", "torque estimated from the sampled currents")
 C_TFF = CTRL.add("T_ff", "N·m", "torque demand fed forward this period (external input E_TFF)")
 N_CTRL = CTRL.size
+
+# ------------------------------------------------- the controller's integer state (IC) ---
+ICTRL = Layout("controller, integers", np.int64)
+IC_K = ICTRL.add("k", "-", "index of the current control period (time = k T_s)")
+IC_SAT = ICTRL.add("sat", "-", "1 when the voltage limit was active this period, else 0")
+N_ICTRL = ICTRL.size
 
 # Status codes returned by the kernels
 ST_OK, ST_NONFINITE, ST_OVERCURRENT, ST_MESH = 0, 1, 2, 3
@@ -177,7 +223,8 @@ R_VQ = RECORD.add("v_q", "V", "q voltage command incl. compensation")
 R_COMP_D = RECORD.add("comp_d", "V", "compensation voltage, d")
 R_COMP_Q = RECORD.add("comp_q", "V", "compensation voltage, q")
 R_CONTACT_LOSS = RECORD.add("contact_loss", "-", "mechanical sub-steps of this period (of the "
-                            "integrator in use) with a mesh inside its backlash", kind="i")
+                            "integrator in use) with a mesh inside its backlash (a count; "
+                            "module docstring)")
 R_TH_E = RECORD.add("theta_e", "rad", "sampled electrical angle")
 R_ID_REF = RECORD.add("i_d_ref", "A", "d current reference")
 R_IQ_REF = RECORD.add("i_q_ref", "A", "q current reference")
@@ -199,7 +246,6 @@ N_AUX = AUX.size
 MESH = Layout("mesh")
 M_RBP = MESH.add("r_bp", "m", "driving-gear base radius x cos(beta_b)")
 M_RBG = MESH.add("r_bg", "m", "driven-gear base radius x cos(beta_b)")
-M_Z = MESH.add("z_p", "-", "driving-gear teeth", kind="i")
 M_KM = MESH.add("k_mean", "N/m", "mean mesh stiffness")
 M_S = MESH.add("S", "-", "stiffness ratio")
 M_CCOEF = MESH.add("c_coef", "sqrt(kg)", "2 zeta sqrt(m_e)")
@@ -213,10 +259,11 @@ M_NZ = MESH.add("n_z", "-", "line-of-action direction, z")
 M_CPHI0 = MESH.add("cos_phi0", "-", "cos of the TE phase")
 M_SPHI0 = MESH.add("sin_phi0", "-", "sin of the TE phase")
 MESH_BLOCK = MESH.size
+IMESH = Layout("mesh, integers", np.int64)
+IM_Z = IMESH.add("z_p", "-", "driving-gear teeth")
 
 # ---------------------------------------------------------------------- params (P) ---
 PARAMS = Layout("params")
-P_POLE_PAIRS = PARAMS.add("pole_pairs", "-", "pole pairs", kind="i")
 P_RS = PARAMS.add("R_s", "ohm", "stator resistance")
 P_LD = PARAMS.add("L_d", "H", "d inductance")
 P_LQ = PARAMS.add("L_q", "H", "q inductance")
@@ -255,29 +302,34 @@ P_CB0 = PARAMS.add("c_bearing", "N·s/m", "bearing dampings 1-3", 3)
 P_MESH1 = PARAMS.add("mesh1", "-", "stage-1 mesh", sub=MESH)
 P_MESH2 = PARAMS.add("mesh2", "-", "stage-2 mesh", sub=MESH)
 P_IABORT = PARAMS.add("i_abort", "A", "current magnitude that counts as physical failure")
-P_NSUB = PARAMS.add("n_sub", "-", "mechanical sub-steps per control period (T_s / dt, "
-                    "validated by the simulator)", kind="i")
-P_NSUB_E = PARAMS.add("n_sub_e", "-", "electrical RK4 steps per control period of the multirate "
-                      "integrator", kind="i")
-P_NSUB_M = PARAMS.add("n_sub_m", "-", "mechanical velocity-Verlet steps per control period of the "
-                      "multirate integrator (a multiple of n_sub_e)", kind="i")
-P_INTEGRATOR = PARAMS.add("integrator", "-", "INTEGRATORS code of the scheme", kind="i")
 P_IMAX = PARAMS.add("i_max", "A", "current limit of the reference law")
 P_UREF = PARAMS.add("u_ref", "V", "steady-state voltage available to the references (field "
                     "weakening limit)")
 P_EINV = PARAMS.add("e_inv", "V", "mean inverter error at large current (4 du / pi)")
-P_FW = PARAMS.add("field_weakening", "-", "1: field weakening beyond the voltage limit",
-                  kind="i")
-P_MTPA = PARAMS.add("mtpa", "-", "1: MTPA references below the voltage limit; 0: i_d = 0",
-                    kind="i")
 P_NC1 = PARAMS.add("n_coast1", "-", "coast-flank line of action of stage 1 (x, y, z), force "
                    "on the driven gear", 3)
 P_NC2 = PARAMS.add("n_coast2", "-", "coast-flank line of action of stage 2", 3)
 N_PARAMS = PARAMS.size
 
-# Integration schemes (IEDSParams.lower(integrator=...), Simulator(integrator=...)): the
-# multirate default (electrical RK4 at 2 dt, mechanics velocity Verlet at 2 dt / 3) and the
-# monolithic RK4 on all 36 states at dt (the reference).
+# ------------------------------------------------------------ integer params (IP) ---
+IPARAMS = Layout("params, integers", np.int64)
+IP_POLE_PAIRS = IPARAMS.add("pole_pairs", "-", "pole pairs")
+IP_MESH1 = IPARAMS.add("mesh1", "-", "stage-1 mesh", sub=IMESH)
+IP_MESH2 = IPARAMS.add("mesh2", "-", "stage-2 mesh", sub=IMESH)
+IP_NSUB = IPARAMS.add("n_sub", "-", "mechanical sub-steps per control period (T_s / dt, "
+                      "validated by the simulator)")
+IP_NSUB_E = IPARAMS.add("n_sub_e", "-", "electrical RK4 steps per control period of the "
+                        "multirate integrator")
+IP_NSUB_M = IPARAMS.add("n_sub_m", "-", "mechanical velocity-Verlet steps per control period "
+                        "of the multirate integrator (a multiple of n_sub_e)")
+IP_INTEGRATOR = IPARAMS.add("integrator", "-", "INTEGRATORS code of the scheme")
+IP_FW = IPARAMS.add("field_weakening", "-", "1: field weakening beyond the voltage limit; 0: none")
+IP_MTPA = IPARAMS.add("mtpa", "-", "1: MTPA references below the voltage limit; 0: i_d = 0")
+N_IPARAMS = IPARAMS.size
+
+# Integration schemes (IEDSParams.lower(integrator=...), Simulator(integrator=...); the code is
+# ip[IP_INTEGRATOR]): the multirate default (electrical RK4 at 2 dt, mechanics velocity Verlet
+# at 2 dt / 3) and the monolithic RK4 on all 36 states at dt (the reference).
 INTEGRATORS = {"multirate": 0, "rk4": 1}
 I_MULTIRATE, I_RK4 = INTEGRATORS["multirate"], INTEGRATORS["rk4"]
 
@@ -285,4 +337,4 @@ I_MULTIRATE, I_RK4 = INTEGRATORS["multirate"], INTEGRATORS["rk4"]
 MESH1_P, MESH1_G = 1, 2  # gear 1 (shaft 1) drives gear 2 (shaft 2)
 MESH2_P, MESH2_G = 3, 4  # gear 3 (shaft 2) drives gear 4 (shaft 3)
 
-LAYOUTS = (STATE, CTRL, RECORD, AUX, MESH, PARAMS)
+LAYOUTS = (STATE, CTRL, ICTRL, RECORD, AUX, MESH, IMESH, PARAMS, IPARAMS)

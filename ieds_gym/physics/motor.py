@@ -1,7 +1,8 @@
 """PMSM d-q model, inverter voltage error and current sensing (Cui 2025, eq. 1-10).
 
-Small pure numba kernels over scalars and the flat parameter vector ``p``
-(:mod:`ieds_gym.physics.layout`). Hand-written because they run inside the integrator kernel.
+Small pure numba kernels over scalars and the flat parameter vectors ``p`` (float64) and
+``ip`` (int64, the pole pairs) (:mod:`ieds_gym.physics.layout`). Hand-written because they run
+inside the integrator kernel.
 """
 
 from __future__ import annotations
@@ -42,9 +43,9 @@ def inv_clarke(alpha: float, beta: float) -> tuple[float, float, float]:
 
 
 @njit(cache=True, inline="always")
-def torque(i_d: float, i_q: float, p) -> float:
+def torque(i_d: float, i_q: float, p, ip) -> float:
     """Electromagnetic torque, N·m (eq. 6)."""
-    return 1.5 * p[L.P_POLE_PAIRS] * (p[L.P_PSI] * i_q + (p[L.P_LD] - p[L.P_LQ]) * i_d * i_q)
+    return 1.5 * ip[L.IP_POLE_PAIRS] * (p[L.P_PSI] * i_q + (p[L.P_LD] - p[L.P_LQ]) * i_d * i_q)
 
 
 @njit(cache=True, inline="always")

@@ -6,8 +6,9 @@ omits are stated in ``docs/MODEL.md``. Derived quantities are properties.
 
 Override through :func:`dataclasses.replace` (which rejects unknown names) or
 :meth:`IEDSParams.with_overrides` (dotted names, e.g. ``"inverter.dc_error_a"``), both of which
-re-run validation. :meth:`IEDSParams.lower` packs everything into one flat float64 vector for
-the numba kernels (see :mod:`ieds_gym.physics.layout`).
+re-run validation. :meth:`IEDSParams.lower` packs everything into the two flat vectors the
+numba kernels read, the real parameters (float64) and the integer ones (int64), see
+:mod:`ieds_gym.physics.layout`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,6 +27,13 @@ from .fields import ParameterError, param, validate, with_overrides
 # shared with the controllers' gains and the agents' configs.
 _f = param
 _validate = validate
+
+
+class Lowered(NamedTuple):
+    """The parameters as the kernels read them (:meth:`IEDSParams.lower`)."""
+
+    p: np.ndarray  # (N_PARAMS,) float64, layout.PARAMS (indices layout.P_*)
+    ip: np.ndarray  # (N_IPARAMS,) int64, layout.IPARAMS (indices layout.IP_*)
 
 
 @dataclass(frozen=True)
@@ -323,20 +332,23 @@ class IEDSParams:
         """Every group's fields as nested dicts (for JSON summaries)."""
         return dataclasses.asdict(self)
 
-    def lower(self, dt: float, integrator: str = "multirate") -> np.ndarray:
-        """Pack into the flat float64 vector read by the kernels (index names in ``layout``).
+    def lower(self, dt: float, integrator: str = "multirate") -> Lowered:
+        """Pack into the flat vectors read by the kernels: ``(p, ip)``, the real parameters
+        (float64, ``layout.PARAMS``) and the integer ones (int64, ``layout.IPARAMS``).
 
         Args:
             dt: integration step, s; must divide the control period exactly.
             integrator: one of ``layout.INTEGRATORS`` ("multirate", the default, or "rk4").
 
         Raises:
-            ParameterError: dt does not divide the control period, or a slot of the layout
-                was left unwritten (every slot starts as NaN).
+            ParameterError: dt does not divide the control period, the integrator is unknown,
+                or a slot of either layout was left unwritten (every slot starts as the
+                marker of ``Layout.full``: NaN, or ``layout.INT_UNSET``).
         """
-        p = np.full(L.N_PARAMS, np.nan)
+        p = L.PARAMS.full()
+        ip = L.IPARAMS.full()
         m, inv, s, c, d = self.motor, self.inverter, self.sensor, self.control, self.drivetrain
-        p[L.P_POLE_PAIRS] = m.pole_pairs
+        ip[L.IP_POLE_PAIRS] = _whole("motor.pole_pairs", m.pole_pairs)
         p[L.P_RS], p[L.P_LD], p[L.P_LQ], p[L.P_PSI] = m.R_s, m.L_d, m.L_q, m.psi_f
         p[L.P_UDC] = inv.U_dc
         p[L.P_DU] = inv.deadtime_error
@@ -350,12 +362,12 @@ class IEDSParams:
         p[L.P_TS] = c.T_s
         p[L.P_DT] = dt
         n_sub = substeps(c.T_s, dt)
-        p[L.P_NSUB] = n_sub
-        p[L.P_NSUB_E], p[L.P_NSUB_M] = multirate_steps(n_sub)
+        ip[L.IP_NSUB] = n_sub
+        ip[L.IP_NSUB_E], ip[L.IP_NSUB_M] = multirate_steps(n_sub)
         if integrator not in L.INTEGRATORS:
             raise ParameterError(f"integrator = {integrator!r} is unknown; allowed: "
                                  f"{sorted(L.INTEGRATORS)}")
-        p[L.P_INTEGRATOR] = L.INTEGRATORS[integrator]
+        ip[L.IP_INTEGRATOR] = L.INTEGRATORS[integrator]
         p[L.P_DELAY_COMP] = c.delay_angle_comp
         p[L.P_IABORT] = c.abort_current_factor * m.i_peak
         p[L.P_IMAX] = m.i_max
@@ -363,8 +375,8 @@ class IEDSParams:
         # mean d-q inverter error at large current: the fundamental of the per-phase square
         # wave, 4 du / pi, opposing the current vector (control.steady_voltage)
         p[L.P_EINV] = 4.0 * inv.deadtime_error / math.pi
-        p[L.P_FW] = float(c.field_weakening)
-        p[L.P_MTPA] = float(c.mtpa)
+        ip[L.IP_FW] = _whole("control.field_weakening", c.field_weakening)
+        ip[L.IP_MTPA] = _whole("control.mtpa", c.mtpa)
         J = (d.J_m, d.J_1, d.J_2, d.J_3, d.J_4, d.J_w, d.J_w, d.J_v)
         p[L.P_J0:L.P_J0 + 8] = J
         p[L.P_K1], p[L.P_K2], p[L.P_KS], p[L.P_KW] = d.k_1, d.k_2, d.k_s, d.k_w
@@ -374,12 +386,13 @@ class IEDSParams:
         p[L.P_KB0:L.P_KB0 + 3] = sh.k_b1, sh.k_b2, sh.k_b3
         p[L.P_CB0:L.P_CB0 + 3] = sh.c_b1, sh.c_b2, sh.c_b3
         a0 = math.radians(sh.installation_angle_deg)
-        for k, (g, base, jp, jg) in enumerate(
-                ((self.stage1, L.P_MESH1, d.J_1, d.J_2), (self.stage2, L.P_MESH2, d.J_3, d.J_4))):
+        for k, (g, base, ibase, jp, jg) in enumerate(
+                ((self.stage1, L.P_MESH1, L.IP_MESH1, d.J_1, d.J_2),
+                 (self.stage2, L.P_MESH2, L.IP_MESH2, d.J_3, d.J_4))):
             cb = math.cos(g.beta_b)
             p[base + L.M_RBP] = g.r_bp * cb  # base radius x cos(beta_b): torsional lever arm
             p[base + L.M_RBG] = g.r_bg * cb
-            p[base + L.M_Z] = g.z_p
+            ip[ibase + L.IM_Z] = _whole(f"stage{k + 1}.z_p", g.z_p)
             p[base + L.M_KM] = g.k_mean
             p[base + L.M_S] = g.stiffness_ratio
             # Eq. 13: c = 2 zeta sqrt(k m_e), m_e = Jp Jg / (Jp Rbg^2 + Jg Rbp^2); sqrt(k_m(t))
@@ -408,11 +421,20 @@ class IEDSParams:
                 p[off] = sb
                 p[off + 1] = ny0 * math.cos(a0) + nz0 * math.sin(a0)
                 p[off + 2] = nz0 * math.cos(a0) - ny0 * math.sin(a0)
-        unset = [L.PARAMS.names()[i] for i in np.flatnonzero(~np.isfinite(p))]
-        if unset:
-            raise ParameterError(f"lower(): parameter slots {unset} were not written (or are "
-                                 f"not finite); every slot of layout.PARAMS must be set")
-        return p
+        for lay, a in ((L.PARAMS, p), (L.IPARAMS, ip)):
+            unset = lay.unset(a)
+            if unset:
+                raise ParameterError(f"lower(): slots {unset} of layout {lay.name!r} were not "
+                                     f"written (or are not finite); every slot must be set")
+        return Lowered(p, ip)
+
+
+def _whole(name: str, v: float) -> int:
+    """``v`` as an int for the integer parameters; ParameterError unless it is a whole number."""
+    if not float(v).is_integer():
+        raise ParameterError(f"{name} = {v!r}: must be a whole number (an integer parameter of "
+                             f"the kernels, layout.IPARAMS)")
+    return int(v)
 
 
 def substeps(T_s: float, dt: float) -> int:

@@ -12,7 +12,7 @@ from .control import current_references, sample_into, steady_voltage_dq
 from .equilibrium import equilibrium, load_torque_at_body
 from .integrate import WORK_SHAPE, run_lane
 from .linear import max_stable_dt
-from .params import IEDSParams, ParameterError, substeps
+from .params import IEDSParams, Lowered, ParameterError, substeps
 
 RPM = 2.0 * math.pi / 60.0
 SPEED_RANGE_RPM = (50.0, None)  # upper bound: the motor's rated speed
@@ -36,7 +36,7 @@ def check_dt(params: IEDSParams, dt: float) -> int:
             not always blow up: the gears rattle through the backlash instead, so it is refused.
     """
     n = substeps(params.control.T_s, dt)
-    p = params.lower(dt)
+    p = params.lower(dt).p
     s1 = params.stage1.stiffness_ratio
     dt_max = max_stable_dt(p, 1.0 + max(s1, params.stage2.stiffness_ratio))
     if dt > dt_max:
@@ -47,7 +47,7 @@ def check_dt(params: IEDSParams, dt: float) -> int:
 
 
 def steady_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float,
-                           p: np.ndarray | None = None) -> tuple[float, float, float, bool]:
+                           low: Lowered | None = None) -> tuple[float, float, float, bool]:
     """The FOC's steady state at an operating point: (i_d, i_q) in A from the drive's own
     reference law (``control.current_references``: i_d = 0 or MTPA, field weakening beyond the
     voltage limit), the voltage magnitude (V) it needs with the mean inverter error, and whether
@@ -57,12 +57,11 @@ def steady_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: floa
         params: the drive.
         speed_rpm: rotor speed, rpm.
         torque_nm: motor torque, N·m.
-        p: ``params.lower(...)``, to save re-lowering in loops.
+        low: ``params.lower(...)``, to save re-lowering in loops.
     """
-    if p is None:
-        p = params.lower(params.control.T_s)
+    p, ip = params.lower(params.control.T_s) if low is None else low
     w_e = params.motor.pole_pairs * speed_rpm * RPM
-    i_d, i_q, ok = current_references(float(torque_nm), w_e, p)
+    i_d, i_q, ok = current_references(float(torque_nm), w_e, p, ip)
     u_d, u_q = steady_voltage_dq(i_d, i_q, w_e, p)
     return i_d, i_q, math.hypot(u_d, u_q), ok
 
@@ -89,44 +88,44 @@ def check_operating_point(params: IEDSParams, speed_rpm: float, torque_nm: float
             and 0.0 <= torque_nm <= m.peak_torque):
         raise ParameterError(f"torque_nm = {torque_nm!r} N·m is outside the drive's current "
                              f"capability [0, {m.peak_torque}] N·m (peak torque)")
-    p = params.lower(c.T_s)
-    i_d, i_q, u, ok = steady_operating_point(params, speed_rpm, torque_nm, p)
+    low = params.lower(c.T_s)
+    i_d, i_q, u, ok = steady_operating_point(params, speed_rpm, torque_nm, low)
     if ok:
         return
-    t_max = max_torque_at_speed(params, speed_rpm, p)
+    t_max = max_torque_at_speed(params, speed_rpm, low)
     t_txt = "none at this speed" if t_max is None else f"[0, {t_max:.1f}] N·m at this speed"
     a, b = lo, float(speed_rpm)  # largest feasible speed at this torque
-    if not steady_operating_point(params, lo, torque_nm, p)[3]:
+    if not steady_operating_point(params, lo, torque_nm, low)[3]:
         s_txt = "none"
     else:
         for _ in range(40):
             mid = 0.5 * (a + b)
-            a, b = (mid, b) if steady_operating_point(params, mid, torque_nm, p)[3] else (a, mid)
+            a, b = (mid, b) if steady_operating_point(params, mid, torque_nm, low)[3] else (a, mid)
         s_txt = f"[{lo}, {a:.0f}] rpm"
     fw = "with field weakening" if c.field_weakening else "no field weakening"
     raise ParameterError(
         f"operating point speed_rpm = {speed_rpm} rpm, torque_nm = {torque_nm} N·m needs "
         f"{u:.1f} V and {math.hypot(i_d, i_q):.1f} A ({fw}: i_d = {i_d:.1f} A, "
-        f"i_q = {i_q:.1f} A), beyond the drive's voltage limit {p[L.P_UREF]:.1f} V "
+        f"i_q = {i_q:.1f} A), beyond the drive's voltage limit {low.p[L.P_UREF]:.1f} V "
         f"({c.voltage_fraction:.0%} of U_dc/sqrt3) and current limit {m.i_max:.1f} A together; "
         f"allowed torque: {t_txt}; allowed speed at this torque: {s_txt}")
 
 
 def max_torque_at_speed(params: IEDSParams, speed_rpm: float,
-                        p: np.ndarray | None = None) -> float | None:
+                        low: Lowered | None = None) -> float | None:
     """Largest steady motor torque (N·m) the drive reaches at this speed within its voltage and
     current limits (bisection on the reference law), or None if not even zero torque.
     """
-    if p is None:
-        p = params.lower(params.control.T_s)
-    if not steady_operating_point(params, speed_rpm, 0.0, p)[3]:
+    if low is None:
+        low = params.lower(params.control.T_s)
+    if not steady_operating_point(params, speed_rpm, 0.0, low)[3]:
         return None
     a, b = 0.0, float(params.motor.peak_torque)
-    if steady_operating_point(params, speed_rpm, b, p)[3]:
+    if steady_operating_point(params, speed_rpm, b, low)[3]:
         return b
     for _ in range(40):
         mid = 0.5 * (a + b)
-        a, b = (mid, b) if steady_operating_point(params, speed_rpm, mid, p)[3] else (a, mid)
+        a, b = (mid, b) if steady_operating_point(params, speed_rpm, mid, low)[3] else (a, mid)
     return a
 
 
@@ -160,10 +159,11 @@ class Simulator:
         self.n_sub = check_dt(params, dt)
         self.dt = dt
         self.integrator = integrator
-        self.p = params.lower(dt, integrator)
+        self.p, self.ip = params.lower(dt, integrator)
         self.T_s = params.control.T_s
-        self.x = np.zeros(L.N_STATE)
-        self.c = np.zeros(L.N_CTRL)
+        self.x = L.STATE.zeros()
+        self.c = L.CTRL.zeros()
+        self.ic = L.ICTRL.zeros()
         self.work = np.zeros(WORK_SHAPE)
         self.base_ext = np.zeros(L.N_EXT)
         self.speed_rpm = float("nan")
@@ -173,15 +173,15 @@ class Simulator:
         """Start from static equilibrium at (speed, motor torque); the load acts at the body."""
         check_operating_point(self.params, speed_rpm, torque_nm)
         self.speed_rpm, self.torque_nm = float(speed_rpm), float(torque_nm)
-        self.x, self.c = equilibrium(self.p, speed_rpm * RPM, torque_nm, theta_m)
-        sample_into(self.x, self.c, self.p)
+        self.x, self.c, self.ic = equilibrium(self.p, self.ip, speed_rpm * RPM, torque_nm, theta_m)
+        sample_into(self.x, self.c, self.p, self.ip)
         self.base_ext = np.zeros(L.N_EXT)
         self.base_ext[7] = -load_torque_at_body(self.p, torque_nm)
 
     @property
     def time(self) -> float:
         """Scenario time of the next control period, s."""
-        return self.c[L.C_K] * self.T_s
+        return int(self.ic[L.IC_K]) * self.T_s
 
     def run(self, n_periods: int, comp: np.ndarray | None = None,
             ext: np.ndarray | None = None, raise_on_divergence: bool = True) -> RunResult:
@@ -201,8 +201,8 @@ class Simulator:
         if ext is not None:
             ext_full += ext
         rec = np.zeros((n_periods, L.N_REC))
-        n_done, status = run_lane(self.x, self.c, self.p, np.ascontiguousarray(comp, float),
-                                  ext_full, rec, self.work)
+        n_done, status = run_lane(self.x, self.c, self.ic, self.p, self.ip,
+                                  np.ascontiguousarray(comp, float), ext_full, rec, self.work)
         rec = rec[:n_done]
         if status != L.ST_OK and raise_on_divergence:
             raise DivergenceError(
