@@ -207,7 +207,7 @@ def _oracle_lines(rpm: float, duration: float, held: bool,
     n = int(round(duration / 1e-4))
     t, te = np.zeros(n), np.zeros(n)
     atol = np.full(L.N_STATE, 1e-12)
-    atol[L.X_U0:] = 1e-16
+    atol[L.X_U0:L.X_U0 + 9] = atol[L.X_V0:] = 1e-16
     for k in range(n):
         control_update(x, c, ic, p, ip, 0.0, 0.0)
         ua, ub, pk = c[L.C_UA], c[L.C_UB], p

@@ -29,8 +29,9 @@ def test_slots_tile_the_vector(lay):
 
 
 def test_generated_constants_match_their_slots():
-    assert (L.X_ID, L.X_IQ, L.X_TH0, L.X_OM0, L.X_U0, L.X_V0, L.N_STATE) == (
-        0, 1, 2, 10, 18, 27, 36)
+    assert (L.X_ID, L.X_IQ, L.X_TH0, L.X_U0, L.X_OM0, L.X_V0, L.N_STATE) == (
+        0, 1, 2, 10, 19, 27, 36)
+    assert (L.X_Q0, L.X_QD0, L.N_MECH) == (L.X_TH0, L.X_OM0, 17)  # positions, then velocities
     assert L.P_MESH2 - L.P_MESH1 == L.MESH_BLOCK == L.MESH.size
     assert L.PARAMS.slot("mesh1").offset == L.P_MESH1
     assert L.RECORD.slot("F_bearing").offset == L.R_FB0

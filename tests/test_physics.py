@@ -166,7 +166,7 @@ def _oracle_run(p, ip, x0, c0, ic0, ext, n_periods, rtol=1e-11):
             return dx.copy()
 
         atol = np.abs(x) * 0 + 1e-14
-        atol[L.X_U0:] = 1e-16
+        atol[L.X_U0:L.X_U0 + 9] = atol[L.X_V0:] = 1e-16
         sol = solve_ivp(f, (0.0, ts), x, method="DOP853", rtol=rtol, atol=atol)
         assert sol.success
         x = sol.y[:, -1].copy()

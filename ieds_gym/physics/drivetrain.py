@@ -122,10 +122,8 @@ def mechanical_derivs_at(x, te: float, ext, p, ip, dx, aux, s1: float, c1: float
     """:func:`mechanical_derivs` with the sine and cosine of the two mesh phases given
     (the multirate integrator advances them by rotation instead of evaluating them).
     """
-    for i in range(8):
-        dx[L.X_TH0 + i] = x[L.X_OM0 + i]
-    for i in range(9):
-        dx[L.X_U0 + i] = x[L.X_V0 + i]
+    for i in range(L.N_MECH):
+        dx[L.X_Q0 + i] = x[L.X_QD0 + i]
     th = L.X_TH0
     om = L.X_OM0
     f1, n1x, n1y, n1z = mesh_force(x, p, ip, L.P_MESH1, L.IP_MESH1, L.P_NC1, L.MESH1_P,

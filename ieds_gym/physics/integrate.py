@@ -43,8 +43,6 @@ _FAST = {"cache": True, "error_model": "numpy"}
 # rows of the per-lane work array
 _W_K1, _W_K2, _W_K3, _W_K4, _W_XT, _W_AUX, _W_AUX0, _W_K1_0 = 0, 1, 2, 3, 4, 5, 6, 7
 WORK_SHAPE = (8, L.N_STATE)
-# mechanical generalised coordinates (first-order state index of each position)
-N_MECH = 17
 
 
 @njit(**_FAST)
@@ -172,8 +170,8 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, ip, work, aux0) -> int:
     ``work[_W_AUX]`` at the final state; returns the mechanical steps that start with a mesh
     inside its backlash (contact loss).
     """
-    dx = work[_W_K1]  # derivative at the present positions: dx[X_OM0:], dx[X_V0:] accelerations
-    vh = work[_W_K2]  # velocities after the first half kick (X_OM0.., X_V0.. entries used)
+    dx = work[_W_K1]  # derivative at the present positions: dx[X_QD0:] accelerations
+    vh = work[_W_K2]  # velocities after the first half kick (X_QD0.. entries used)
     ke = work[_W_K4]  # the electrical stage derivatives: d in [0:4], q in [4:8]
     aux = work[_W_AUX, :L.N_AUX]
     n_e = ip[L.IP_NSUB_E]
@@ -237,23 +235,15 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, ip, work, aux0) -> int:
             c4 = f * f * (-0.5 + f * (2.0 / 3.0))
             i_ds = i_d + he * (c1 * k1d + c23 * (k2d + k3d) + c4 * k4d)
             i_qs = i_q + he * (c1 * k1q + c23 * (k2q + k3q) + c4 * k4q)
-            # velocity Verlet (kick-drift-kick); the damping at the new positions reads the
-            # predicted velocity v_half + h/2 a_old. The torsional and planar blocks are
-            # written out: one inlined helper over (position, velocity, count) gave the same
-            # bits but cost 7 % of the period (CPU time, 2026-12-19), the counts no longer
-            # being compile-time constants.
-            for j in range(8):
-                a = dx[L.X_OM0 + j]
-                v = x[L.X_OM0 + j] + 0.5 * h * a
-                vh[L.X_OM0 + j] = v
-                x[L.X_TH0 + j] += h * v
-                x[L.X_OM0 + j] = v + 0.5 * h * a
-            for j in range(9):
-                a = dx[L.X_V0 + j]
-                v = x[L.X_V0 + j] + 0.5 * h * a
-                vh[L.X_V0 + j] = v
-                x[L.X_U0 + j] += h * v
-                x[L.X_V0 + j] = v + 0.5 * h * a
+            # velocity Verlet (kick-drift-kick) on the 17 mechanical coordinates (one block
+            # of the state, layout.X_Q0 / X_QD0); the damping at the new positions reads the
+            # predicted velocity v_half + h/2 a_old
+            for j in range(L.N_MECH):
+                a = dx[L.X_QD0 + j]
+                v = x[L.X_QD0 + j] + 0.5 * h * a
+                vh[L.X_QD0 + j] = v
+                x[L.X_Q0 + j] += h * v
+                x[L.X_QD0 + j] = v + 0.5 * h * a
             # the mesh phases moved by z h v with the drift
             sm1, cm1 = turn(sm1, cm1, z1 * h * vh[L.X_OM0 + L.MESH1_P],
                             z1 * x[L.X_TH0 + L.MESH1_P])
@@ -261,10 +251,8 @@ def multirate_period(x, u_a: float, u_b: float, ext, p, ip, work, aux0) -> int:
                             z2 * x[L.X_TH0 + L.MESH2_P])
             mechanical_derivs_at(x, torque(i_ds, i_qs, p, ip), ext, p, ip, dx, aux, sm1, cm1,
                                  sm2, cm2)
-            for j in range(8):
-                x[L.X_OM0 + j] = vh[L.X_OM0 + j] + 0.5 * h * dx[L.X_OM0 + j]
-            for j in range(9):
-                x[L.X_V0 + j] = vh[L.X_V0 + j] + 0.5 * h * dx[L.X_V0 + j]
+            for j in range(L.N_MECH):
+                x[L.X_QD0 + j] = vh[L.X_QD0 + j] + 0.5 * h * dx[L.X_QD0 + j]
             step += 1
         h6 = he / 6.0
         x[L.X_ID] = i_d + h6 * (k1d + 2.0 * (k2d + k3d) + k4d)

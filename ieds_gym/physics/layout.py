@@ -153,14 +153,19 @@ class Layout:
 # ---------------------------------------------------------------- continuous state (X) ---
 TORSIONAL_NAMES = ("m", "1", "2", "3", "4", "w1", "w2", "v")
 PLANAR_NAMES = ("x1", "y1", "z1", "x2", "y2", "z2", "x3", "y3", "z3")
+# The 17 mechanical coordinates (8 angles, then 9 displacements) stand together, and their
+# velocities in the same order after them: X_Q0 + j and X_QD0 + j are the position and
+# velocity of coordinate j, so the integrator treats the mechanics as one block.
 STATE = Layout("state")
 X_ID = STATE.add("i_d", "A", "d-axis stator current")
 X_IQ = STATE.add("i_q", "A", "q-axis stator current")
 X_TH0 = STATE.add("theta", "rad", f"torsional angles {TORSIONAL_NAMES}", 8)
-X_OM0 = STATE.add("omega", "rad/s", "their angular velocities", 8)
 X_U0 = STATE.add("u", "m", f"shaft centroid displacements {PLANAR_NAMES}", 9)
-X_V0 = STATE.add("v", "m/s", "their velocities", 9)
+X_OM0 = STATE.add("omega", "rad/s", "angular velocities of the torsional DOF", 8)
+X_V0 = STATE.add("v", "m/s", "velocities of the planar DOF", 9)
 N_STATE = STATE.size
+N_MECH = X_U0 + 9 - X_TH0  # mechanical coordinates: positions X_Q0.., velocities X_QD0..
+X_Q0, X_QD0 = X_TH0, X_OM0
 
 # ------------------------------------------------------------- discrete controller (C) ---
 CTRL = Layout("controller")
