@@ -47,18 +47,18 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     overrides = (("control.mtpa", 1.0),) if args.mtpa else ()
     params = get_preset(args.preset).with_overrides(dict(overrides))
-    p = params.lower(params.control.T_s)
+    low = params.lower(params.control.T_s)
     base = params.with_overrides({"control.field_weakening": 0})
-    p_base = base.lower(params.control.T_s)
+    low_base = base.lower(params.control.T_s)
     pp = np.full((len(TORQUES_NM), len(SPEEDS_RPM)), np.nan)
     fw = np.zeros_like(pp, dtype=bool)
     t0 = time.perf_counter()
     for j, s in enumerate(SPEEDS_RPM):
         for i, t in enumerate(TORQUES_NM):
-            if not steady_operating_point(params, s, t, p)[3]:
+            if not steady_operating_point(params, s, t, low)[3]:
                 continue
             # field weakening: the base law (i_d = 0 or MTPA) alone would exceed the voltage
-            fw[i, j] = not steady_operating_point(base, s, t, p_base)[3]
+            fw[i, j] = not steady_operating_point(base, s, t, low_base)[3]
             t_elec = 60.0 / (params.motor.pole_pairs * s)
             dur = 0.2 + max(0.1, 3 * t_elec)
             res = run_scenario(operating_point(s, t, duration=dur, preset=args.preset,
@@ -66,7 +66,7 @@ def main() -> None:
             pp[i, j] = res.summary["Te_pp"] if res.summary.get("Te_pp") is not None else np.nan
     wall = time.perf_counter() - t0
     s_fine = np.linspace(50.0, params.motor.rated_speed_rpm, 60)
-    t_fine = np.array([max_torque_at_speed(params, s, p) or 0.0 for s in s_fine])
+    t_fine = np.array([max_torque_at_speed(params, s, low) or 0.0 for s in s_fine])
 
     head = "T [N·m] \\ n [rpm] " + "".join(f"{s:>9.0f}" for s in SPEEDS_RPM)
     print(f"Te peak-to-peak of the plain drive [N·m], preset {args.preset!r}, "
@@ -82,7 +82,7 @@ def main() -> None:
                 cells.append(f"{pp[i, j]:>6.2f}{' FW' if fw[i, j] else '   '}")
         print(f"{TORQUES_NM[i]:>18.0f} " + "".join(cells))
     print("\nlargest torque at speed [N·m]: " + ", ".join(
-        f"{s:.0f} rpm: {max_torque_at_speed(params, s, p):.1f}" for s in SPEEDS_RPM))
+        f"{s:.0f} rpm: {max_torque_at_speed(params, s, low):.1f}" for s in SPEEDS_RPM))
     print(f"{int(np.isfinite(pp).sum())} points simulated in {wall:.0f} s")
 
     data = {"preset": args.preset, "mtpa": args.mtpa, "speeds_rpm": list(SPEEDS_RPM),

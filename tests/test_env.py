@@ -494,9 +494,13 @@ def test_harmonic_mode_env_checkers(env_id):
 
 
 def test_docstring_harmonic_action_table_matches_tasks():
-    rows = _doc_table(IEDSEnv.__doc__, "| Num | Action     |")
-    assert [int(r[0]) for r in rows] == list(range(T.N_HARMONIC_ACTION))
-    assert tuple(r[1] for r in rows) == T.HARMONIC_ACTION_NAMES
+    header = "| Axis | cos1"
+    cols = next(ln for ln in IEDSEnv.__doc__.splitlines() if ln.strip().startswith(header))
+    terms = [c.strip() for c in cols.strip().strip("|").split("|")][1:]
+    names = {int(num): f"{r[0]}_{term}" for r in _doc_table(IEDSEnv.__doc__, header)
+             for term, num in zip(terms, r[1:], strict=True)}
+    assert sorted(names) == list(range(T.N_HARMONIC_ACTION))
+    assert tuple(names[i] for i in range(T.N_HARMONIC_ACTION)) == T.HARMONIC_ACTION_NAMES
     dq = _doc_table(IEDSEnv.__doc__, "| Num | Action          |")
     assert [r[1] for r in dq] == ["comp_d", "comp_q"]
     assert T.HARMONIC_ORDERS == (1, 6, 12)

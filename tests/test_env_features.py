@@ -178,15 +178,24 @@ def test_decode_observation_and_layout_of_the_options():
 
 
 def test_docstring_feature_and_coefficient_tables_match_tasks():
-    rows = _doc_table(IEDSEnv.__doc__, "| Num | Feature")
-    assert [int(r[0]) for r in rows] == list(range(F0, F0 + T.N_FEATURES))
-    assert tuple(r[1] for r in rows) == T.FEATURE_NAMES
-    assert tuple(r[2] for r in rows) == T.FEATURE_UNITS
-    assert [float(r[3]) for r in rows] == T.FEATURE_SCALES.tolist()
-    assert {(float(r[4]), float(r[5])) for r in rows} == {(-T.OBS_BOUND, T.OBS_BOUND)}
-    rows = _doc_table(IEDSEnv.__doc__, "| Offset | Held coefficient")
-    assert tuple(r[1] for r in rows) == T.COEF_OBS_NAMES
-    assert all(r[1] == "coef_" + n for r, n in zip(rows, T.HARMONIC_ACTION_NAMES, strict=True))
+    doc = IEDSEnv.__doc__
+    header = "| Signal | Unit  | cos1"
+    cols = next(ln for ln in doc.splitlines() if ln.strip().startswith(header))
+    terms = [c.strip() for c in cols.strip().strip("|").split("|")][2:-1]
+    elems = {}  # element number -> (name, unit, scale)
+    for r in _doc_table(doc, header):
+        scales = [float(v) for v in r[-1].split(",")]
+        for j, (term, num) in enumerate(zip(terms, r[2:-1], strict=True)):
+            elems[int(num)] = (f"{r[0]}_{term}", r[1], scales[j // 2])
+    assert sorted(elems) == list(range(F0, F0 + T.N_FEATURES))
+    table = [elems[i] for i in sorted(elems)]
+    assert tuple(e[0] for e in table) == T.FEATURE_NAMES
+    assert tuple(e[1] for e in table) == T.FEATURE_UNITS
+    assert [e[2] for e in table] == T.FEATURE_SCALES.tolist()
+    assert f"each element lies in [-{T.OBS_BOUND:g}, {T.OBS_BOUND:g}]" in " ".join(doc.split())
+    assert T.COEF_OBS_NAMES == tuple("coef_" + n for n in T.HARMONIC_ACTION_NAMES)
+    first, last = T.COEF_OBS_NAMES[0], T.COEF_OBS_NAMES[-1]
+    assert f"`tasks.COEF_OBS_NAMES`: `{first}` ... `{last}`" in " ".join(doc.split())
 
 
 # ---------------------------------------------------------------- incremental mode ---

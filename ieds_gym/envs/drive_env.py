@@ -96,20 +96,13 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     (`tasks.synthesise_harmonic`; `tasks.harmonic_to_voltage` is its numpy twin). The clip
     keeps `max_voltage` the largest injection on each axis, as in "dq" mode.
 
-    | Num | Action     | Unit | Scale       | Min | Max |
-    |-----|------------|------|-------------|-----|-----|
-    | 0   | d_cos1     | V    | max_voltage | -1  | 1   |
-    | 1   | d_sin1     | V    | max_voltage | -1  | 1   |
-    | 2   | d_cos6     | V    | max_voltage | -1  | 1   |
-    | 3   | d_sin6     | V    | max_voltage | -1  | 1   |
-    | 4   | d_cos12    | V    | max_voltage | -1  | 1   |
-    | 5   | d_sin12    | V    | max_voltage | -1  | 1   |
-    | 6   | q_cos1     | V    | max_voltage | -1  | 1   |
-    | 7   | q_sin1     | V    | max_voltage | -1  | 1   |
-    | 8   | q_cos6     | V    | max_voltage | -1  | 1   |
-    | 9   | q_sin6     | V    | max_voltage | -1  | 1   |
-    | 10  | q_cos12    | V    | max_voltage | -1  | 1   |
-    | 11  | q_sin12    | V    | max_voltage | -1  | 1   |
+    The element numbers of the 12 coefficients (`tasks.HARMONIC_ACTION_NAMES`, named
+    `<axis>_<cos|sin><h>`), each in [-1, 1] and in units of `max_voltage` (V):
+
+    | Axis | cos1 | sin1 | cos6 | sin6 | cos12 | sin12 |
+    |------|------|------|------|------|-------|-------|
+    | d    | 0    | 1    | 2    | 3    | 4     | 5     |
+    | q    | 6    | 7    | 8    | 9    | 10    | 11    |
 
     A periodic ripple at a steady operating point is cancelled by constant coefficients, so
     the agent can act every `action_period` control periods (e.g. 50: 5 ms) with a
@@ -192,45 +185,23 @@ class IEDSEnv(gym.Env[np.ndarray, np.ndarray]):
     carry the offset's ripple (docs/MODEL.md §3; a 5 A phase-A offset alone: speed 0.98,
     d current 0.34, q current 0.05, scaled order-1 amplitudes).
 
-    | Num | Feature      | Unit  | Scale | Min | Max |
-    |-----|--------------|-------|-------|-----|-----|
-    | 14  | id_err_cos1  | A     | 10    | -10 | 10  |
-    | 15  | id_err_sin1  | A     | 10    | -10 | 10  |
-    | 16  | id_err_cos6  | A     | 10    | -10 | 10  |
-    | 17  | id_err_sin6  | A     | 10    | -10 | 10  |
-    | 18  | id_err_cos12 | A     | 1     | -10 | 10  |
-    | 19  | id_err_sin12 | A     | 1     | -10 | 10  |
-    | 20  | iq_err_cos1  | A     | 10    | -10 | 10  |
-    | 21  | iq_err_sin1  | A     | 10    | -10 | 10  |
-    | 22  | iq_err_cos6  | A     | 10    | -10 | 10  |
-    | 23  | iq_err_sin6  | A     | 10    | -10 | 10  |
-    | 24  | iq_err_cos12 | A     | 1     | -10 | 10  |
-    | 25  | iq_err_sin12 | A     | 1     | -10 | 10  |
-    | 26  | w_err_cos1   | rad/s | 0.1   | -10 | 10  |
-    | 27  | w_err_sin1   | rad/s | 0.1   | -10 | 10  |
-    | 28  | w_err_cos6   | rad/s | 0.01  | -10 | 10  |
-    | 29  | w_err_sin6   | rad/s | 0.01  | -10 | 10  |
-    | 30  | w_err_cos12  | rad/s | 0.001 | -10 | 10  |
-    | 31  | w_err_sin12  | rad/s | 0.001 | -10 | 10  |
+    The element numbers of the 18 features (`tasks.FEATURE_NAMES`, named
+    `<signal>_<cos|sin><h>`), with their unit and scale per order h = 1, 6, 12; each element
+    lies in [-10, 10]:
+
+    | Signal | Unit  | cos1 | sin1 | cos6 | sin6 | cos12 | sin12 | Scale            |
+    |--------|-------|------|------|------|------|-------|-------|------------------|
+    | id_err | A     | 14   | 15   | 16   | 17   | 18    | 19    | 10, 10, 1        |
+    | iq_err | A     | 20   | 21   | 22   | 23   | 24    | 25    | 10, 10, 1        |
+    | w_err  | rad/s | 26   | 27   | 28   | 29   | 30    | 31    | 0.1, 0.01, 0.001 |
 
     `action_mode="harmonic_incremental"`: the 12 held coefficients follow, after the features
     when both options are on (element 14 + offset, or 32 + offset with the features: shape
     `(26,)` or `(44,)`), in units of `max_voltage`, after this step's increment; 0 at reset.
 
-    | Offset | Held coefficient | Unit | Scale | Min | Max |
-    |--------|------------------|------|-------|-----|-----|
-    | 0      | coef_d_cos1      | -    | 1     | -1  | 1   |
-    | 1      | coef_d_sin1      | -    | 1     | -1  | 1   |
-    | 2      | coef_d_cos6      | -    | 1     | -1  | 1   |
-    | 3      | coef_d_sin6      | -    | 1     | -1  | 1   |
-    | 4      | coef_d_cos12     | -    | 1     | -1  | 1   |
-    | 5      | coef_d_sin12     | -    | 1     | -1  | 1   |
-    | 6      | coef_q_cos1      | -    | 1     | -1  | 1   |
-    | 7      | coef_q_sin1      | -    | 1     | -1  | 1   |
-    | 8      | coef_q_cos6      | -    | 1     | -1  | 1   |
-    | 9      | coef_q_sin6      | -    | 1     | -1  | 1   |
-    | 10     | coef_q_cos12     | -    | 1     | -1  | 1   |
-    | 11     | coef_q_sin12     | -    | 1     | -1  | 1   |
+    Offset j holds the coefficient of action element j (Action Space), named `coef_` and the
+    action's name (`tasks.COEF_OBS_NAMES`: `coef_d_cos1` ... `coef_q_sin12`), dimensionless,
+    in [-1, 1].
 
     ## Rewards
 
