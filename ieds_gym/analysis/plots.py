@@ -72,10 +72,12 @@ def _time_and_spectrum(ax_t, ax_f, t, ys, labels, unit, fmax=1000.0, t_span=0.1,
     ax_f.set_xlabel("f [Hz]")
     ax_f.set_ylabel(f"amplitude [{unit}]")
     ax_f.set_yscale("log")  # gear-mesh lines sit decades below the current harmonics
-    # no minor ticks on the decades: building them was a third of the figures' cost
-    from matplotlib.ticker import NullLocator  # matplotlib is loaded by now (_plt)
+    # no minor ticks on the decades: building them was a third of the figures' cost; the
+    # decades labelled as plain text (1e-03): typesetting 10^-3 as mathtext was a sixth
+    from matplotlib.ticker import LogFormatter, NullLocator  # loaded by now (_plt)
 
     ax_f.yaxis.set_minor_locator(NullLocator())
+    ax_f.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=True))
     top = ax_f.get_ylim()[1]
     ax_f.set_ylim(top * 1e-5, top * 2)
     if markers:
@@ -170,12 +172,13 @@ def plot_overview(result: SimulationResult, path: Path,
                 continue
             t, y = run.signals["t"], run.signals[key]
             m = slice(None) if window is None else (t >= window[0]) & (t <= window[1])
-            ax.plot(t[m], y[m], label=label, **STYLES.get(label, {"lw": 0.8}))
+            ax.plot(*_envelope(t[m], y[m]), label=label, **STYLES.get(label, {"lw": 0.8}))
         ax.set_ylabel(unit)
         ax.set_title(title, fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"Overview — {sc.name}", fontsize=10)
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.06, top=0.93, hspace=0.45)
     save_figure(fig, path, dpi=90)
     plt.close(fig)
