@@ -9,8 +9,8 @@ array of one scalar type; offsets are allocated in declaration order, so adding 
 line here and nothing else moves by hand. A quantity that is an integer goes to an int64
 layout (``IPARAMS``, ``ICTRL``, ``IMESH``): it is stored exactly, cannot pick up a fraction,
 and a kernel that reads it gets an integer (loop counts, codes) without a cast. The kernels
-keep flat contiguous arrays (cheap to batch, like MuJoCo's ``mjData``, which also keeps its
-integer and real fields in separate arrays): the parameters reach them as the pair ``(p, ip)``
+keep flat contiguous arrays (cheap to batch; MuJoCo's model and data likewise keep integer
+and real fields in separate typed arrays): the parameters reach them as the pair ``(p, ip)``
 (float64, int64), the controller state as ``(c, ic)``. They index the arrays through the
 module-level integer constants below (``X_ID``, ``P_RS``, ``IP_POLE_PAIRS``, ``IC_K``, ...),
 which numba freezes as compile-time constants; the prefix names the array (``P_`` indexes
