@@ -85,6 +85,23 @@ def turn(s: float, c: float, d: float, phi: float) -> tuple[float, float]:
     return math.sin(phi), math.cos(phi)
 
 
+@njit(cache=True, inline="always")
+def _rhs(x, u_a: float, u_b: float, ext, p, ip, dx, aux) -> None:
+    """:func:`rhs`, inlined where the RK4 period evaluates it (one call site, a loop over the
+    four stages: a call with six array arguments per stage cost about 5 % of the period).
+    """
+    pp = ip[L.IP_POLE_PAIRS]
+    th_e = pp * x[L.X_TH0]
+    w_e = pp * x[L.X_OM0]
+    i_d = x[L.X_ID]
+    i_q = x[L.X_IQ]
+    dx[L.X_ID], dx[L.X_IQ] = electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th_e),
+                                               math.cos(th_e), w_e, p)
+    te = torque(i_d, i_q, p, ip)
+    aux[L.A_TE] = te
+    mechanical_derivs(x, te, ext, p, ip, dx, aux)
+
+
 @njit(**_FAST)
 def rhs(x, u_a: float, u_b: float, ext, p, ip, dx, aux) -> None:
     """Time derivative of the state, with held alpha-beta command and external torques.
@@ -100,16 +117,7 @@ def rhs(x, u_a: float, u_b: float, ext, p, ip, dx, aux) -> None:
         dx: output derivative (36,).
         aux: output auxiliaries (layout.N_AUX,): Te, mesh and bearing forces, deflections.
     """
-    pp = ip[L.IP_POLE_PAIRS]
-    th_e = pp * x[L.X_TH0]
-    w_e = pp * x[L.X_OM0]
-    i_d = x[L.X_ID]
-    i_q = x[L.X_IQ]
-    dx[L.X_ID], dx[L.X_IQ] = electrical_derivs(i_d, i_q, u_a, u_b, math.sin(th_e),
-                                               math.cos(th_e), w_e, p)
-    te = torque(i_d, i_q, p, ip)
-    aux[L.A_TE] = te
-    mechanical_derivs(x, te, ext, p, ip, dx, aux)
+    _rhs(x, u_a, u_b, ext, p, ip, dx, aux)
 
 
 @njit(**_FAST)
@@ -131,27 +139,28 @@ def rk4_period(x, u_a: float, u_b: float, ext, p, ip, n_sub: int, dt: float, wor
     loss = 0
     b1 = p[L.P_MESH1 + L.M_B]
     b2 = p[L.P_MESH2 + L.M_B]
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
     for k in range(n_sub):
-        rhs(x, u_a, u_b, ext, p, ip, k1, aux)
-        if k == 0:
-            for i in range(L.N_AUX):
-                aux0[i] = aux[i]
-            k1_0 = work[_W_K1_0]
-            for i in range(n):
-                k1_0[i] = k1[i]
-        if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
-            loss += 1
-        h2 = 0.5 * dt
-        for i in range(n):
-            xt[i] = x[i] + h2 * k1[i]
-        rhs(xt, u_a, u_b, ext, p, ip, k2, aux)
-        for i in range(n):
-            xt[i] = x[i] + h2 * k2[i]
-        rhs(xt, u_a, u_b, ext, p, ip, k3, aux)
-        for i in range(n):
-            xt[i] = x[i] + dt * k3[i]
-        rhs(xt, u_a, u_b, ext, p, ip, k4, aux)
-        h6 = dt / 6.0
+        # the four stages in one loop: one inlined copy of the right-hand side
+        for st in range(4):
+            y = x
+            if st > 0:
+                h = dt if st == 3 else h2
+                kp = work[_W_K1 + st - 1]
+                for i in range(n):
+                    xt[i] = x[i] + h * kp[i]
+                y = xt
+            _rhs(y, u_a, u_b, ext, p, ip, work[_W_K1 + st], aux)
+            if st == 0:
+                if k == 0:
+                    for i in range(L.N_AUX):
+                        aux0[i] = aux[i]
+                    k1_0 = work[_W_K1_0]
+                    for i in range(n):
+                        k1_0[i] = k1[i]
+                if abs(aux[L.A_DELTA1]) <= b1 or abs(aux[L.A_DELTA2]) <= b2:
+                    loss += 1
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
     # the mesh deflections of the final state (the last evaluation above was a stage)
