@@ -172,8 +172,8 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
             row["reduction_iqm"], row["reduction_ci95_low"], row["reduction_ci95_high"] = \
                 iqm_ci(red)
         for group in GROUPS:
-            fbz = [[bearing_z(r) for r in per_entry[e.name][spec.name] if not r["diverged"]
-                    and bearing_z(r) is not None] for e in entries if e.group == group]
+            fbz = [finite([bearing_z(r) for r in per_entry[e.name][spec.name]
+                           if not r["diverged"]]) for e in entries if e.group == group]
             if any(fbz):
                 key = f"bearing_z_{group}"
                 row[f"{key}_iqm"], row[f"{key}_ci95_low"], row[f"{key}_ci95_high"] = \
@@ -190,9 +190,12 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
 
 def bearing_z(row: dict[str, Any]) -> float | None:
     """A lane's bearing z-force AC RMS, the mean of shafts 1-3 (N); None without them."""
-    vals = [row.get(f"Fb{j}z_ac_rms") for j in (1, 2, 3)]
-    if any(v is None or not np.isfinite(v) for v in vals):
-        return None
+    vals: list[float] = []
+    for j in (1, 2, 3):
+        v = row.get(f"Fb{j}z_ac_rms")
+        if v is None or not np.isfinite(v):
+            return None
+        vals.append(float(v))
     return float(np.mean(vals))
 
 
