@@ -53,7 +53,8 @@ DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_featu
            "residual_sr_quiet", "residual_sr_long", "residual_sr_longer",
            "residual_sr_long_wide", "residual_sr_long_rel2000", "residual_sr_long_floor",
            "residual_sr_long_sqrt", "residual_sr_long_cap", "residual_sr_long_cap03",
-           "residual_sr_long_cap01", "residual_sr_long_floor_wide")
+           "residual_sr_long_cap01", "residual_sr_long_floor_wide",
+           "residual_sr_long_floor_half")
 REFERENCES = ("qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 #: Training-time evaluation seeds (suite.TRAINING_EVAL_SEED_RANGE), disjoint from the lanes'
 #: seeds EVAL_SEED_OFFSET + seed used by the in-training evaluation of seeds 0-2.
