@@ -45,7 +45,7 @@ from agents.config import CONFIG_DIR, load_config  # noqa: E402
 from agents.policy_io import load_policy  # noqa: E402
 from agents.train import residual_base, train  # noqa: E402
 from agents.wrappers import ResidualPolicy  # noqa: E402
-from ieds_gym.evaluation import evaluator, registry, suite  # noqa: E402
+from ieds_gym.evaluation import evaluator, registry, report, suite  # noqa: E402
 from ieds_gym.evaluation.stats import iqm  # noqa: E402
 
 DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_features",
@@ -135,10 +135,9 @@ def run_metrics(rows: dict[str, dict[str, list[dict[str, Any]]]], name: str,
            "mean_torque_error_pct": float(np.max(terr)) if terr else math.nan,
            "condition1_Te_pp_red": mean("condition1"),
            "n_diverged": sum(r["diverged"] for e in entries for r in rows[e.name][name])}
-    for group in ("paper", "heldout", "perturbed"):
-        fb = [np.mean([r[f"Fb{j}z_ac_rms"] for j in (1, 2, 3)])
-              for e in entries if e.group == group for r in rows[e.name][name]
-              if not r["diverged"]]
+    for group in report.GROUPS:
+        fb = evaluator.finite([report.bearing_z(r) for e in entries if e.group == group
+                               for r in rows[e.name][name]])
         out[f"fb_{group}"] = float(np.mean(fb)) if fb else math.nan
     return out
 

@@ -172,8 +172,8 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
             row["reduction_iqm"], row["reduction_ci95_low"], row["reduction_ci95_high"] = \
                 iqm_ci(red)
         for group in GROUPS:
-            fbz = [finite([bearing_z(r) for r in per_entry[e.name][spec.name]
-                           if not r["diverged"]]) for e in entries if e.group == group]
+            fbz = [finite([bearing_z(r) for r in per_entry[e.name][spec.name]])
+                   for e in entries if e.group == group]
             if any(fbz):
                 key = f"bearing_z_{group}"
                 row[f"{key}_iqm"], row[f"{key}_ci95_low"], row[f"{key}_ci95_high"] = \
@@ -189,7 +189,10 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
 
 
 def bearing_z(row: dict[str, Any]) -> float | None:
-    """A lane's bearing z-force AC RMS, the mean of shafts 1-3 (N); None without them."""
+    """A lane's bearing z-force AC RMS, the mean of shafts 1-3 (N).
+
+    None without them: a diverged lane has no metrics.
+    """
     vals: list[float] = []
     for j in (1, 2, 3):
         v = row.get(f"Fb{j}z_ac_rms")
