@@ -37,7 +37,10 @@ File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                    # value, relative_mode = "mean" | "floor", to relative_power in (0, 1],
                    # the level capped at relative_cap (0: no cap), before VecNormalize:
                    # agents.wrappers.RelativeRewardVecEnvWrapper)
-    [residual]     # enabled, base (name of the base policy the caller passes), gain
+    [residual]     # enabled, base (name of the base policy the caller passes), gain,
+                   # observe_base (the agent also reads the base's action), action = "dq" |
+                   # "harmonic" | "harmonic_6_12" (the agent's action: the d-q voltage or
+                   # harmonic coefficients; agents.wrappers.RESIDUAL_ACTIONS)
 """
 
 from __future__ import annotations
@@ -55,6 +58,8 @@ from ieds_gym.envs import EnvConfig
 from ieds_gym.envs.config import ENV_ARGS
 from ieds_gym.physics.fields import Spec
 from ieds_gym.tasks.scenarios import Randomization
+
+from .policy_io import RESIDUAL_ACTIONS
 
 __all__ = ["CONFIG_DIR", "CONFIG_VERSION", "DEFAULTS", "AgentConfig", "ConfigError",
            "LinearSchedule", "config_path", "load_config", "make_env_kwargs", "parse_config",
@@ -173,6 +178,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "enabled": _Key((bool,)),
         "base": _Key((str,)),
         "gain": _Key((float, int), 0.0, 1.0, lo_open=True),
+        "observe_base": _Key((bool,)),
+        "action": _Key((str,), choices=RESIDUAL_ACTIONS),
     },
 }
 
@@ -189,7 +196,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
                       "clip_obs": 10.0, "clip_reward": 10.0, "epsilon": 1e-8,
                       "relative_window": 0, "relative_mode": "mean",
                       "relative_power": 1.0, "relative_cap": 0.0},
-    "residual": {"enabled": False, "base": "qpmr_ffhc", "gain": 0.2},
+    "residual": {"enabled": False, "base": "qpmr_ffhc", "gain": 0.2, "observe_base": False,
+                 "action": "dq"},
 }
 #: ``tune``: the search space of ``ieds-gym tune`` (validated by :mod:`agents.tune`; training
 #: ignores it).

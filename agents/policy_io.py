@@ -83,7 +83,8 @@ def export_policy(model: Any, out_dir: str | Path, *, vec_normalize: Any = None,
     :param env_kwargs: the ``gymnasium.make`` arguments of the training env (JSON-able).
     :param name: a short name (default: the directory name).
     :param training: budget and provenance (timesteps, wall time, machine, command ...).
-    :param residual: ``{"base": name, "gain": g}`` for a residual agent, else None.
+    :param residual: ``{"base": name, "gain": g}`` for a residual agent (with
+        ``"observe_base": True`` when it reads the base's action), else None.
     :return: the directory.
     :raises ValueError: the model is not a plain MLP Gaussian actor.
     """
@@ -251,6 +252,21 @@ class AgentPolicy:
         r = self.config.get("residual")
         return None if not r else float(r["gain"])
 
+    @property
+    def residual_observe_base(self) -> bool:
+        """Whether the agent reads the base's action appended to the env's observation
+        (``[residual] observe_base``; :class:`agents.wrappers.ResidualPolicy` reads it)."""
+        r = self.config.get("residual")
+        return bool(r and r.get("observe_base", False))
+
+    @property
+    def residual_action(self) -> str | None:
+        """The residual agent's action, ``"dq"``, ``"harmonic"`` or ``"harmonic_6_12"``
+        (``[residual] action``;
+        :class:`agents.wrappers.ResidualPolicy` reads it); None for a plain agent."""
+        r = self.config.get("residual")
+        return None if not r else str(r.get("action", "dq"))
+
     # ------------------------------------------------------------------- checking ---
     def check_spaces(self, observation_space: Any, action_space: Any) -> None:
         """Raise :class:`PolicyLoadError` unless the env's (single-lane) spaces fit.
@@ -324,6 +340,14 @@ class AgentPolicy:
                 f"hidden={self.config['architecture']['hidden_sizes']})")
 
 
+#: The agent's action in the residual mode (``residual.action`` of policy.json, ``[residual]
+#: action`` of a config, :mod:`agents.wrappers`): the d-q voltage, or harmonic coefficients of
+#: the orders given here (``"harmonic_6_12"`` leaves the fundamental to the base alone).
+RESIDUAL_HARMONIC_ORDERS: dict[str, tuple[int, ...]] = {"harmonic": (1, 6, 12),
+                                                         "harmonic_6_12": (6, 12)}
+RESIDUAL_ACTIONS: tuple[str, ...] = ("dq", *RESIDUAL_HARMONIC_ORDERS)
+
+
 def _validate_config(cfg: dict[str, Any], source: str) -> None:
     def need(cond: bool, what: str) -> None:
         if not cond:
@@ -375,6 +399,33 @@ def _validate_config(cfg: dict[str, Any], source: str) -> None:
     res = cfg.get("residual")
     need(res is None or (isinstance(res, dict) and isinstance(res.get("gain"), (int, float))
                          and 0 < res["gain"] <= 1), "residual must be null or give a gain")
+    need(res is None or isinstance(res.get("observe_base", False), bool),
+         "residual.observe_base must be true or false")
+    need(res is None or res.get("action", "dq") in RESIDUAL_ACTIONS,
+         f"residual.action must be one of {list(RESIDUAL_ACTIONS)}")
+
+
+class _ZeroBase:
+    """A base policy that always answers 0 (the zip export's check of a residual agent)."""
+
+    def __init__(self, n_act: int) -> None:
+        self.n_act = n_act
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        return np.zeros((np.asarray(observation).shape[0], self.n_act), np.float32), state
+
+
+def residual_export(residual: Mapping[str, Any]) -> dict[str, Any]:
+    """What an exported policy records of its ``[residual]`` section: the base and the gain,
+    and ``observe_base`` / ``action`` when not their defaults (absent, they read False and
+    "dq": older exports read the same)."""
+    out = {"base": residual["base"], "gain": residual["gain"]}
+    if residual.get("observe_base"):
+        out["observe_base"] = True
+    if residual.get("action", "dq") != "dq":
+        out["action"] = residual["action"]
+    return out
 
 
 def load_policy(path: str | Path, *, trust_pickle: bool = False) -> AgentPolicy | SB3ZipPolicy:
@@ -578,7 +629,7 @@ def export_sb3_archive(zip_path: str | Path, out_dir: str | Path, *,
                               "--vecnormalize PATH")
     pol = load_sb3_zip(zp, vpath)
     res = cfg.get("residual") or {}
-    residual = {"base": res["base"], "gain": res["gain"]} if res.get("enabled") else None
+    residual = residual_export(res) if res.get("enabled") else None
     training = {"exported_from": zp.name,
                 "vecnormalize": vpath.name if vpath is not None else None,
                 **({k: manifest[k] for k in ("command", "seed", "n_envs", "timesteps_done",
@@ -587,6 +638,14 @@ def export_sb3_archive(zip_path: str | Path, out_dir: str | Path, *,
     from .config import make_env_kwargs
 
     env = gym.make(env_id, **make_env_kwargs(env_kwargs))
+    if residual and (residual.get("observe_base") or residual.get("action", "dq") != "dq"):
+        # the agent's spaces are the residual wrapper's; the check below compares the two
+        # networks, so a zero base action serves
+        from .wrappers import ResidualActionWrapper
+
+        env = ResidualActionWrapper(env, _ZeroBase(int(np.prod(env.action_space.shape or ()))),
+                                    residual["gain"], bool(residual.get("observe_base")),
+                                    residual.get("action", "dq"))
     try:
         pol.check_spaces(env.observation_space, env.action_space)
         obs = [env.reset(seed=0)[0]]

@@ -68,7 +68,7 @@ from ieds_gym._cli_args import seed as seed_arg
 from ieds_gym._io import write_bytes
 
 from .config import AgentConfig, ConfigError, load_config, parse_config
-from .policy_io import export_policy, load_policy
+from .policy_io import export_policy, load_policy, residual_export
 
 __all__ = ["EVAL_SEED_OFFSET", "Checkpointer", "ExportOnBest", "ResumeError", "TorchThreads",
            "TqdmCallback", "TrainResult", "add_train_arguments", "build_model", "cli_command",
@@ -441,7 +441,8 @@ def make_training_env(cfg: AgentConfig, n_envs: int, *, evaluation: bool = False
     venv: Any = make_sb3_vec_env(cfg.env_id, num_envs=n_envs, full_info=False, **kw)
     if cfg.residual["enabled"]:
         venv = ResidualVecEnvWrapper(venv, base_policy or residual_base(cfg),
-                                     cfg.residual["gain"])
+                                     cfg.residual["gain"], cfg.residual["observe_base"],
+                                     cfg.residual["action"])
     vn = cfg.vec_normalize
     if vn["relative_window"] > 0:
         venv = RelativeRewardVecEnvWrapper(venv, vn["relative_window"], vn["relative_mode"],
@@ -657,8 +658,7 @@ def _run(cfg: AgentConfig, out: Path, manifest: dict[str, Any], checkpoints: Pat
         _write_json(out / MANIFEST, manifest)
     done = int(model.num_timesteps)
 
-    residual = ({"base": cfg.residual["base"], "gain": cfg.residual["gain"]}
-                if cfg.residual["enabled"] else None)
+    residual = (residual_export(cfg.residual) if cfg.residual["enabled"] else None)
     training_info = {"command": manifest["command"],
                      "config_source": _repo_relative(cfg.source), "config_sha256": cfg.sha256,
                      "config_version": cfg.config_version, "seed": seed, "n_envs": n,

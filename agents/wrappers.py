@@ -27,11 +27,29 @@ reset where an episode starts. The base sees the env's raw observation; put
 ``VecNormalize`` *outside* :class:`ResidualVecEnvWrapper` so that only the agent sees the
 normalised one.
 
+With ``observe_base=True`` the agent also reads the base's action: its observation is the
+env's with the base's action for that observation appended (``n_act`` more elements, in the
+action's units, -1..1). A classical base with memory (a resonant term integrates the harmonic
+error) carries in its action what it has learned of the drive in front of it, e.g. the
+fundamental-order voltage a phase's DC error needs; a memoryless agent that sees it can adapt
+its correction to the drive instead of replaying one map.
+
+With ``action="harmonic"`` the agent's action is 12 Fourier coefficients of the orders 1, 6
+and 12 (``ieds_gym.tasks.HARMONIC_ACTION_NAMES``) instead of the d-q voltage itself
+(``"harmonic_6_12"``: the 8 of the orders 6 and 12, the fundamental left to the base); the
+wrapper synthesises them at the observation's sampled electrical angle into the d-q residual
+(``clip(sum_h c cos(h theta_e) + s sin(h theta_e), -1, 1)`` per axis, the env's own
+"harmonic" synthesis, :func:`ieds_gym.tasks.harmonic_to_voltage`), every control period. A
+policy whose correction is a steady harmonic then needs only constant outputs, and one that
+reads the demodulated errors (``observation="features"``) can close a proportional harmonic
+loop on top of the base's resonant ones.
+
 :class:`ResidualPolicy` evaluates an agent and its base as one policy (for the leaderboard).
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any, Protocol
 
@@ -41,9 +59,15 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-__all__ = ["DEFAULT_RESIDUAL_GAIN", "PredictPolicy", "RelativeRewardVecEnvWrapper",
-           "ResidualActionWrapper", "ResidualPolicy", "ResidualVecEnvWrapper",
-           "base_observation", "combine_actions"]
+from ieds_gym import tasks as T
+
+from .policy_io import RESIDUAL_ACTIONS, RESIDUAL_HARMONIC_ORDERS
+
+__all__ = ["DEFAULT_RESIDUAL_GAIN", "RESIDUAL_ACTIONS", "RESIDUAL_HARMONIC_ORDERS",
+           "PredictPolicy", "RelativeRewardVecEnvWrapper", "ResidualActionWrapper",
+           "ResidualPolicy", "ResidualVecEnvWrapper",
+           "base_observation", "combine_actions", "residual_action_names", "residual_voltage",
+           "with_base_action"]
 
 #: Default scale of the agent's action in the residual mode (fraction of max_voltage).
 DEFAULT_RESIDUAL_GAIN = 0.2
@@ -108,7 +132,65 @@ def _base_action(base: PredictPolicy, obs: np.ndarray, state: Any, episode_start
     return a, state
 
 
-class ResidualActionWrapper(gym.Wrapper):
+def with_base_action(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
+    """The agent's observation under ``observe_base``: ``obs`` with the base's action appended
+    on the last axis, float32 (the env's dtype)."""
+    return np.concatenate([np.asarray(obs, np.float32),
+                           np.asarray(base_action, np.float32)], axis=-1)
+
+
+def _check_action(action: str) -> str:
+    if action not in RESIDUAL_ACTIONS:
+        raise ValueError(f"residual action = {action!r} is unknown; allowed: "
+                         f"{list(RESIDUAL_ACTIONS)}")
+    return action
+
+
+def residual_action_names(action: str) -> tuple[str, ...]:
+    """The agent's action elements under ``action``: ``("a_d", "a_q")`` for ``"dq"``, else
+    the coefficients of ``tasks.HARMONIC_ACTION_NAMES`` of its orders, in that order."""
+    if _check_action(action) == "dq":
+        return ("a_d", "a_q")
+    orders = RESIDUAL_HARMONIC_ORDERS[action]
+    return tuple(n for n in T.HARMONIC_ACTION_NAMES if int(n.split("_")[1][3:]) in orders)
+
+
+def _agent_action_space(action: str, env_space: spaces.Box) -> spaces.Box:
+    if action == "dq":
+        return env_space
+    if env_space.shape != (2,):
+        raise ValueError(f"residual action = {action!r} needs an env with action_mode='dq' "
+                         f"(2 elements); its action space is {env_space}")
+    return spaces.Box(-1.0, 1.0, (len(residual_action_names(action)),), np.float32)
+
+
+def residual_voltage(action: str, agent_action: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """The agent's d-q residual (N, 2) in units of the action range: its action itself
+    (``"dq"``), or its harmonic coefficients (N, n_coef) synthesised at the sampled
+    electrical angle of ``obs`` (N, n_obs) (``"harmonic"``, ``"harmonic_6_12"``; module
+    docstring)."""
+    a = np.asarray(agent_action, np.float64)
+    if action == "dq":
+        return a
+    names = residual_action_names(action)
+    if len(names) != T.N_HARMONIC_ACTION:  # the orders left out are zero
+        full = np.zeros((*a.shape[:-1], T.N_HARMONIC_ACTION))
+        full[..., [T.HARMONIC_ACTION_NAMES.index(n) for n in names]] = a
+        a = full
+    o = np.asarray(obs, np.float64)
+    theta = np.arctan2(o[..., T.O_SIN1], o[..., T.O_COS1])
+    return T.harmonic_to_voltage(a, theta, 1.0)
+
+
+def _observe_base_space(space: spaces.Space, n_act: int) -> spaces.Box:
+    if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+        raise TypeError(f"observe_base needs a flat Box observation space; got {space}")
+    return spaces.Box(np.concatenate([space.low, -np.ones(n_act, space.dtype)]),
+                      np.concatenate([space.high, np.ones(n_act, space.dtype)]),
+                      dtype=space.dtype)
+
+
+class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """A single env whose action is a residual on top of ``base_policy`` (module docstring).
 
     The action space is the env's (``Box(-1, 1, (2,))`` for ``action_mode="dq"``); the applied
@@ -120,42 +202,57 @@ class ResidualActionWrapper(gym.Wrapper):
     :param base_policy: an object with SB3's batched ``predict``; called with one-row batches,
         its state reset at every ``reset``.
     :param residual_gain: scale of the agent's action, in (0, 1].
+    :param observe_base: append the base's action to the observation (module docstring).
+    :param action: the agent's action, one of :data:`RESIDUAL_ACTIONS` (module docstring).
     """
 
     def __init__(self, env: gym.Env, base_policy: PredictPolicy,
-                 residual_gain: float = DEFAULT_RESIDUAL_GAIN):
+                 residual_gain: float = DEFAULT_RESIDUAL_GAIN, observe_base: bool = False,
+                 action: str = "dq"):
+        gym.utils.RecordConstructorArgs.__init__(self, base_policy=base_policy,
+                                                 residual_gain=residual_gain,
+                                                 observe_base=observe_base, action=action)
         super().__init__(env)
         if not isinstance(env.action_space, spaces.Box):
             raise TypeError(f"the residual mode needs a Box action space; got {env.action_space}")
         _check_base(base_policy)
         self.base_policy = base_policy
         self.residual_gain = _check_gain(residual_gain)
+        self.observe_base = bool(observe_base)
+        self.action = _check_action(action)
         self._n_act = int(np.prod(env.action_space.shape))
+        self.action_space = _agent_action_space(self.action, env.action_space)
+        if self.observe_base:
+            self.observation_space = _observe_base_space(env.observation_space, self._n_act)
         self._obs: np.ndarray | None = None
+        self._base: np.ndarray | None = None
         self._state: Any = None
-        self._start = np.ones(1, bool)
+
+    def _next(self, obs: Any, start: bool) -> Any:
+        """Store ``obs``, run the base on it; the agent's observation."""
+        self._obs = np.asarray(obs)
+        base, self._state = _base_action(self.base_policy, self._obs[None], self._state,
+                                         np.full(1, start), self._n_act)
+        self._base = b = base[0]
+        return with_base_action(obs, b) if self.observe_base else obs
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._obs = np.asarray(obs)
         self._state = None
-        self._start = np.ones(1, bool)
-        return obs, info
+        return self._next(obs, True), info
 
     def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        if self._obs is None:
+        if self._base is None or self._obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        base, self._state = _base_action(self.base_policy, self._obs[None], self._state,
-                                         self._start, self._n_act)
-        self._start = np.zeros(1, bool)
-        applied = combine_actions(base[0], np.asarray(action).reshape(self._n_act),
-                                  self.residual_gain)
+        base = self._base
+        r = residual_voltage(self.action, np.asarray(action).reshape(self.action_space.shape),
+                             self._obs)
+        applied = combine_actions(base, r, self.residual_gain)
         obs, reward, terminated, truncated, info = self.env.step(applied)
-        self._obs = np.asarray(obs)
-        info["base_action"] = base[0].astype(np.float32)
+        info["base_action"] = base.astype(np.float32)
         info["applied_action"] = applied
-        return obs, reward, terminated, truncated, info
+        return self._next(obs, False), reward, terminated, truncated, info
 
 
 class ResidualVecEnvWrapper(VecEnvWrapper):
@@ -167,46 +264,72 @@ class ResidualVecEnvWrapper(VecEnvWrapper):
     restarts with each episode exactly as in evaluation. Wrap ``VecNormalize`` around this
     wrapper, not inside it.
 
+    With ``observe_base`` a finished lane's ``infos[i]["terminal_observation"]`` carries the
+    base's action on that terminal observation too (computed on a copy of the base's state,
+    for the value bootstrap of truncated episodes), so it means what every other observation
+    means.
+
     :param venv: the SB3 VecEnv (e.g. :func:`agents.sb3_vec_env.make_sb3_vec_env`).
     :param base_policy: an object with SB3's batched ``predict``.
     :param residual_gain: scale of the agent's action, in (0, 1].
+    :param observe_base: append the base's action to the observation (module docstring).
+    :param action: the agent's action, one of :data:`RESIDUAL_ACTIONS` (module docstring).
     """
 
     def __init__(self, venv: VecEnv, base_policy: PredictPolicy,
-                 residual_gain: float = DEFAULT_RESIDUAL_GAIN):
+                 residual_gain: float = DEFAULT_RESIDUAL_GAIN, observe_base: bool = False,
+                 action: str = "dq"):
         if not isinstance(venv.action_space, spaces.Box):
             raise TypeError(f"the residual mode needs a Box action space; got "
                             f"{venv.action_space}")
         _check_base(base_policy)
-        super().__init__(venv)
+        n_act = int(np.prod(venv.action_space.shape))
+        super().__init__(venv, observation_space=_observe_base_space(venv.observation_space,
+                                                                     n_act)
+                         if observe_base else None,
+                         action_space=_agent_action_space(_check_action(action),
+                                                          venv.action_space))
         self.base_policy = base_policy
         self.residual_gain = _check_gain(residual_gain)
-        self._n_act = int(np.prod(venv.action_space.shape))
+        self.observe_base = bool(observe_base)
+        self.action = action
+        self._n_act = n_act
         self._obs: np.ndarray | None = None
+        self._base: np.ndarray | None = None
         self._state: Any = None
-        self._start = np.ones(venv.num_envs, bool)
         self._applied: np.ndarray | None = None
+
+    def _next(self, obs: Any, start: np.ndarray) -> Any:
+        """Run the base on the new observations; the agent's observations."""
+        self._obs = np.asarray(obs)
+        self._base, self._state = _base_action(self.base_policy, self._obs, self._state,
+                                               start, self._n_act)
+        return with_base_action(obs, self._base) if self.observe_base else obs
 
     def reset(self) -> VecEnvObs:
         obs = self.venv.reset()
-        self._obs = np.asarray(obs)
         self._state = None
-        self._start = np.ones(self.num_envs, bool)
-        return obs
+        return self._next(obs, np.ones(self.num_envs, bool))
 
     def step_async(self, actions: np.ndarray) -> None:
-        if self._obs is None:
+        if self._base is None or self._obs is None:
             raise RuntimeError("call reset() before step()")
-        base, self._state = _base_action(self.base_policy, self._obs, self._state, self._start,
-                                         self._n_act)
-        self._applied = combine_actions(base, np.asarray(actions), self.residual_gain)
+        r = residual_voltage(self.action, np.asarray(actions), self._obs)
+        self._applied = combine_actions(self._base, r, self.residual_gain)
         self.venv.step_async(self._applied)
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        self._obs = np.asarray(obs)
-        self._start = np.asarray(dones, bool).copy()
-        return obs, rewards, dones, infos
+        done = np.asarray(dones, bool).copy()
+        if self.observe_base and done.any():
+            last = np.array(obs, copy=True)
+            for i in np.flatnonzero(done):
+                last[i] = infos[i]["terminal_observation"]
+            a_last, _ = _base_action(self.base_policy, last, copy.deepcopy(self._state),
+                                     np.zeros(self.num_envs, bool), self._n_act)
+            for i in np.flatnonzero(done):
+                infos[i]["terminal_observation"] = with_base_action(last[i], a_last[i])
+        return self._next(obs, done), rewards, dones, infos
 
 
 class RelativeRewardVecEnvWrapper(VecEnvWrapper):
@@ -310,7 +433,8 @@ class ResidualPolicy:
     ``predict`` returns ``clip(a_base(obs) + residual_gain * clip(a_agent(obs), -1, 1), -1, 1)``;
     both see the same raw observation (the agent normalises it itself, as
     :class:`agents.policy_io.AgentPolicy` does). The state is the pair
-    ``(agent_state, base_state)``; ``episode_start`` is passed to both.
+    ``(agent_state, base_state)``; ``episode_start`` is passed to both. With ``observe_base``
+    the agent reads the observation with the base's action appended (module docstring).
 
     :param agent: the trained residual agent (an object with SB3's ``predict`` on raw
         observations, e.g. :func:`agents.policy_io.load_policy`).
@@ -318,10 +442,15 @@ class ResidualPolicy:
         ``baselines.policies.make_policy("qpmr_ffhc")``).
     :param residual_gain: the gain it was trained with (default: the agent's
         ``residual_gain`` attribute when it has one, else :data:`DEFAULT_RESIDUAL_GAIN`).
+    :param observe_base: whether the agent was trained reading the base's action (default:
+        the agent's ``residual_observe_base`` attribute when it has one, else False).
+    :param action: the agent's action, one of :data:`RESIDUAL_ACTIONS` (default: the agent's
+        ``residual_action`` attribute when it has one, else ``"dq"``).
     """
 
     def __init__(self, agent: PredictPolicy, base: PredictPolicy,
-                 residual_gain: float | None = None):
+                 residual_gain: float | None = None, observe_base: bool | None = None,
+                 action: str | None = None):
         _check_base(agent)
         _check_base(base)
         self.agent = agent
@@ -329,6 +458,10 @@ class ResidualPolicy:
         if residual_gain is None:
             residual_gain = getattr(agent, "residual_gain", None) or DEFAULT_RESIDUAL_GAIN
         self.residual_gain = _check_gain(residual_gain)
+        if observe_base is None:
+            observe_base = bool(getattr(agent, "residual_observe_base", False))
+        self.observe_base = bool(observe_base)
+        self.action = _check_action(action or getattr(agent, "residual_action", None) or "dq")
 
     @property
     def name(self) -> str:
@@ -347,14 +480,19 @@ class ResidualPolicy:
             s_agent, s_base = state
         start = None if episode_start is None else \
             np.asarray(episode_start, bool).reshape(batch.shape[0])
-        a_agent, s_agent = self.agent.predict(batch, state=s_agent, episode_start=start,
-                                              deterministic=deterministic)
         a_base, s_base = self.base.predict(base_observation(self.base, batch), state=s_base,
                                            episode_start=start, deterministic=True)
+        a_base = np.asarray(a_base).reshape(batch.shape[0], -1)
+        seen = with_base_action(batch, a_base) if self.observe_base else batch
+        a_agent, s_agent = self.agent.predict(seen, state=s_agent, episode_start=start,
+                                              deterministic=deterministic)
         a_agent = np.asarray(a_agent).reshape(batch.shape[0], -1)
-        a = combine_actions(np.asarray(a_base).reshape(a_agent.shape[0], -1), a_agent,
+        a = combine_actions(a_base, residual_voltage(self.action, a_agent, batch),
                             self.residual_gain)
         return (a[0] if single else a), (s_agent, s_base)
 
     def __repr__(self) -> str:
-        return f"ResidualPolicy({self.agent!r}, {self.base!r}, gain={self.residual_gain:g})"
+        extra = (", observe_base=True" if self.observe_base else "") + \
+            (f", action={self.action!r}" if self.action != "dq" else "")
+        return (f"ResidualPolicy({self.agent!r}, {self.base!r}, gain={self.residual_gain:g}"
+                f"{extra})")

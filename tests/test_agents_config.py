@@ -101,6 +101,9 @@ def _with(section: str | None, key: str, value) -> dict:
                                              r"\(0, 1\]"),
     ("vec_normalize", "relative_window", -1, r"relative_window = -1 is out of range"),
     ("residual", "gain", 2.0, r"\[residual\] gain = 2.0 is out of range"),
+    ("residual", "action", "fourier", r"\[residual\] action = 'fourier' is not allowed; "
+                                      r"allowed: one of \['dq', 'harmonic', 'harmonic_6_12'\]"),
+    ("residual", "observe_base", 1, r"observe_base = 1 has the wrong type; allowed: true/false"),
     ("env", "reward_mode", "bearing_force", r"unknown key\(s\) \['reward_mode'\] in \[env\].*"
                                             r"reward_mode comes from env_id"),
     ("env", "action_period", 2.5, r"\[env\] action_period = 2.5 has the wrong type; allowed: "

@@ -23,11 +23,14 @@ from agents.policy_io import (
 from agents.sb3_vec_env import make_sb3_vec_env
 from agents.wrappers import (
     DEFAULT_RESIDUAL_GAIN,
+    RESIDUAL_HARMONIC_ORDERS,
     RelativeRewardVecEnvWrapper,
     ResidualActionWrapper,
     ResidualPolicy,
     ResidualVecEnvWrapper,
     combine_actions,
+    residual_action_names,
+    residual_voltage,
 )
 from ieds_gym import tasks as T
 
@@ -291,12 +294,15 @@ def test_residual_vec_env_wrapper_adds_gain_times_agent_and_resets_base_state():
         obs, r, d, _ = venv.step(a)
         np.testing.assert_array_equal(obs, o_ref)
         np.testing.assert_array_equal(r, r_ref)
-        np.testing.assert_array_equal(base.seen[-1], ref_base.seen[-1])  # raw observations
+        # the wrapper asks the base when an observation arrives (the reset's, then each
+        # step's), the reference just before it steps: call k is the same call
+        assert len(base.seen) == step + 2
+        np.testing.assert_array_equal(base.seen[step], ref_base.seen[step])  # raw observations
         start, obs_ref = d_ref, o_ref
         if step in (0, 5, 10):  # after reset and after each autoreset
-            assert base.starts[-1].all()
+            assert base.starts[step].all()
         else:
-            assert not base.starts[-1].any()
+            assert not base.starts[step].any()
 
 
 @pytest.mark.parametrize(("mode", "power", "cap"), [("mean", 1.0, 0.0), ("floor", 1.0, 0.0),
@@ -373,9 +379,10 @@ def test_residual_action_wrapper_single_env():
         np.testing.assert_array_equal(info["applied_action"],
                                       combine_actions(b[0], a, DEFAULT_RESIDUAL_GAIN))
     assert trunc
-    env.reset()
-    env.step(np.zeros(2, np.float32))
+    env.reset()  # the base is asked on the reset's observation, its memory restarted
     assert base.starts[-1].all()
+    env.step(np.zeros(2, np.float32))
+    assert not base.starts[-1].any()
 
 
 def test_residual_policy_combines_agent_and_base(exported):
@@ -409,3 +416,149 @@ def test_residual_with_the_real_baseline():
     for _ in range(15):
         obs, r, d, _ = venv.step(np.zeros((2, 2), np.float32))
     assert np.all(np.isfinite(obs)) and d.shape == (2,)
+
+
+# ------------------------------------------- residual options: observe_base, harmonic ---
+def test_observe_base_appends_the_base_action_to_every_observation_and_terminal_one():
+    import copy
+
+    kw = dict(episode_duration=0.0005)  # 5 steps per episode
+    venv = ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0], num_envs=2, **kw), CountingBase(),
+                                 0.25, observe_base=True)
+    ref, ref_base = make_sb3_vec_env(IDS[0], num_envs=2, **kw), CountingBase()
+    assert venv.observation_space.shape == (T.N_OBS + 2,)
+    np.testing.assert_array_equal(venv.observation_space.low[-2:], [-1, -1])
+    np.testing.assert_array_equal(venv.observation_space.high[-2:], [1, 1])
+    obs, o_ref = venv.reset(), ref.reset()
+    b, state = ref_base.predict(o_ref, None, np.ones(2, bool))
+    np.testing.assert_array_equal(obs, np.concatenate([o_ref, b], axis=1))
+    rng = np.random.default_rng(1)
+    n_done = 0
+    for _ in range(12):
+        a = rng.uniform(-1, 1, (2, 2)).astype(np.float32)
+        o_ref, r_ref, d_ref, info_ref = ref.step(combine_actions(b, a, 0.25))
+        obs, r, d, info = venv.step(a)
+        np.testing.assert_array_equal(r, r_ref)
+        if d_ref.any():  # the base on the terminal observation, from the state before
+            last = o_ref.copy()
+            for i in np.flatnonzero(d_ref):
+                last[i] = info_ref[i]["terminal_observation"]
+            b_last, _ = ref_base.predict(last, copy.deepcopy(state), np.zeros(2, bool))
+            for i in np.flatnonzero(d_ref):
+                n_done += 1
+                np.testing.assert_array_equal(info[i]["terminal_observation"],
+                                              np.concatenate([last[i], b_last[i]]))
+        b, state = ref_base.predict(o_ref, state, d_ref)
+        np.testing.assert_array_equal(obs, np.concatenate([o_ref, b], axis=1))
+    assert n_done == 4
+
+
+def test_harmonic_residual_synthesises_the_coefficients_at_the_observed_angle():
+    kw = dict(episode_duration=0.0005)
+    venv = ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0], num_envs=2, **kw), CountingBase(),
+                                 0.25, action="harmonic")
+    ref, ref_base = make_sb3_vec_env(IDS[0], num_envs=2, **kw), CountingBase()
+    assert venv.action_space.shape == (T.N_HARMONIC_ACTION,)
+    assert venv.observation_space == ref.observation_space
+    obs, o_ref = venv.reset(), ref.reset()
+    state, start = None, np.ones(2, bool)
+    rng = np.random.default_rng(2)
+    for _ in range(7):
+        a = rng.uniform(-1.2, 1.2, (2, T.N_HARMONIC_ACTION)).astype(np.float32)
+        o64 = o_ref.astype(np.float64)
+        theta = np.arctan2(o64[:, T.O_SIN1], o64[:, T.O_COS1])
+        dq = np.stack([T.harmonic_to_voltage(a[i], theta[i], 1.0) for i in range(2)])
+        b, state = ref_base.predict(o_ref, state, start)
+        o_ref, r_ref, start, _ = ref.step(combine_actions(b, dq, 0.25))
+        obs, r, _, _ = venv.step(a)
+        np.testing.assert_array_equal(obs, o_ref)
+        np.testing.assert_array_equal(r, r_ref)
+    # a closed form: only q_cos1 = 1 gives the residual (0, cos theta_e)
+    one = np.zeros((1, T.N_HARMONIC_ACTION))
+    one[0, T.HARMONIC_ACTION_NAMES.index("q_cos1")] = 1.0
+    o = o_ref[:1]
+    np.testing.assert_allclose(residual_voltage("harmonic", one, o),
+                               [[0.0, o[0, T.O_COS1]]], atol=1e-6)
+    # "harmonic_6_12": the 8 coefficients of the orders 6 and 12, the fundamental's are zero
+    names = residual_action_names("harmonic_6_12")
+    assert len(names) == 8 and not any(n.endswith(("cos1", "sin1")) for n in names)
+    assert set(RESIDUAL_HARMONIC_ORDERS["harmonic"]) == set(T.HARMONIC_ORDERS)
+    c8 = rng.uniform(-1, 1, (2, 8))
+    c12 = np.zeros((2, T.N_HARMONIC_ACTION))
+    for j, n in enumerate(names):
+        c12[:, T.HARMONIC_ACTION_NAMES.index(n)] = c8[:, j]
+    np.testing.assert_allclose(residual_voltage("harmonic_6_12", c8, o_ref),
+                               residual_voltage("harmonic", c12, o_ref), atol=0)
+    assert ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0]), CountingBase(),
+                                 action="harmonic_6_12").action_space.shape == (8,)
+    with pytest.raises(ValueError, match=r"residual action = 'fourier' is unknown; allowed: "
+                                         r"\['dq', 'harmonic', 'harmonic_6_12'\]"):
+        ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0]), CountingBase(), action="fourier")
+
+
+def test_residual_policy_reads_the_base_action_and_synthesises_harmonics():
+    seen = []
+
+    class Coef:  # q_cos1 = 0.5, reading whatever it is given
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            seen.append(np.asarray(observation).copy())
+            a = np.zeros((np.asarray(observation).shape[0], T.N_HARMONIC_ACTION), np.float32)
+            a[:, T.HARMONIC_ACTION_NAMES.index("q_cos1")] = 0.5
+            return a, None
+
+    obs = _observations(4)
+    pol = ResidualPolicy(Coef(), CountingBase(), residual_gain=0.4, observe_base=True,
+                         action="harmonic")
+    a, _ = pol.predict(obs, None, np.ones(4, bool))
+    b = 0.5 * np.clip(obs[:, :2], -1, 1)
+    np.testing.assert_allclose(seen[-1], np.concatenate([obs, b], axis=1), atol=1e-7)
+    want = b + 0.4 * np.stack([np.zeros(4), 0.5 * obs[:, T.O_COS1]], axis=1)
+    np.testing.assert_allclose(a, np.clip(want, -1, 1), atol=1e-6)
+    assert "observe_base=True" in repr(pol) and "action='harmonic'" in repr(pol)
+
+
+@pytest.mark.parametrize("observe_base, action", [(True, "dq"), (False, "harmonic"),
+                                                  (True, "harmonic")])
+def test_residual_options_pass_both_env_checkers(observe_base, action):
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    def make():
+        return ResidualActionWrapper(gym.make(IDS[0], episode_duration=0.002), CountingBase(),
+                                     observe_base=observe_base, action=action)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # checking a wrapper is the point here: only the checker's note that it is one is let by
+        warnings.filterwarnings("ignore", message=".*different from the unwrapped version")
+        gym_check(make(), skip_render_check=True)
+        sb3_check(make(), warn=True)
+    env = make()
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert obs.shape == (T.N_OBS + 2 * observe_base,)
+    assert env.action_space.shape == ((T.N_HARMONIC_ACTION,) if action == "harmonic" else (2,))
+
+
+def test_residual_options_survive_export_and_load(tmp_path):
+    venv = ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0], num_envs=2, episode_duration=0.002),
+                                 CountingBase(), observe_base=True, action="harmonic")
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs=dict(net_arch=[8]))
+    res = {"base": "speed_resonant", "gain": 0.1, "observe_base": True, "action": "harmonic"}
+    out = export_policy(model, tmp_path / "p", env_id=IDS[0],
+                        env_kwargs={"episode_duration": 0.002}, residual=res)
+    pol = load_policy(out)
+    assert pol.residual_observe_base is True and pol.residual_action == "harmonic"
+    assert (pol.n_obs, pol.n_act) == (T.N_OBS + 2, T.N_HARMONIC_ACTION)
+    wrapped = ResidualPolicy(pol, CountingBase())
+    assert wrapped.observe_base and wrapped.action == "harmonic"
+    a, _ = wrapped.predict(_observations(6))
+    assert a.shape == (6, 2) and np.all(np.abs(a) <= 1)
+    cfg = json.loads((out / "policy.json").read_text())
+    cfg["residual"]["action"] = "fourier"
+    (out / "policy.json").write_text(json.dumps(cfg))
+    with pytest.raises(PolicyLoadError, match="residual.action must be"):
+        load_policy(out)

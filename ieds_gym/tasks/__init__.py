@@ -318,29 +318,30 @@ def harmonic_to_voltage(action: npt.ArrayLike, theta_e: npt.ArrayLike,
     """Compensation voltage in V of a "harmonic"-mode action at electrical angles ``theta_e``.
 
     The numpy twin of the kernel's synthesis (:func:`synthesise_harmonic`, then the clip to
-    +-max_voltage per axis), for analysis and tests.
+    +-max_voltage per axis), for analysis, tests and the residual wrapper's harmonic action.
 
     Args:
-        action: (12,) coefficients (clipped to [-1, 1] here), HARMONIC_ACTION_NAMES order.
-        theta_e: electrical angles, rad, any shape S.
+        action: (*A, 12) coefficients (clipped to [-1, 1] here), HARMONIC_ACTION_NAMES order
+            on the last axis: one action, or a batch.
+        theta_e: electrical angles, rad, any shape S that broadcasts with A.
         max_voltage: the env's ``max_voltage``, V.
 
     Returns:
-        (*S, 2) float64, (comp_d, comp_q) in V.
+        (*broadcast(A, S), 2) float64, (comp_d, comp_q) in V.
 
     Raises:
-        ValueError: action not of shape (12,).
+        ValueError: the last axis of action is not 12 long.
     """
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    if a.shape != (N_HARMONIC_ACTION,):
+    if a.ndim == 0 or a.shape[-1] != N_HARMONIC_ACTION:
         raise ValueError(f"a harmonic action has shape ({N_HARMONIC_ACTION},) "
                          f"({', '.join(HARMONIC_ACTION_NAMES)}); got {a.shape}")
     th = np.asarray(theta_e, dtype=np.float64)
-    u = np.zeros((*th.shape, 2))
+    u = np.zeros((*np.broadcast_shapes(a.shape[:-1], th.shape), 2))
     for i, h in enumerate(HARMONIC_ORDERS):
         ch, sh = np.cos(h * th), np.sin(h * th)
-        u[..., 0] += a[2 * i] * ch + a[2 * i + 1] * sh
-        u[..., 1] += a[6 + 2 * i] * ch + a[6 + 2 * i + 1] * sh
+        u[..., 0] += a[..., 2 * i] * ch + a[..., 2 * i + 1] * sh
+        u[..., 1] += a[..., 6 + 2 * i] * ch + a[..., 6 + 2 * i + 1] * sh
     vmax = float(max_voltage)
     return np.clip(u * vmax, -vmax, vmax)
 
