@@ -23,6 +23,12 @@ outputs exist, so an interrupted comparison continues)::
     python benchmarks/compare_generalisation.py                     # all designs, 3 seeds
     python benchmarks/compare_generalisation.py --designs plain residual_sr --timesteps 500000
     python benchmarks/compare_generalisation.py --env ieds_gym/BearingForce-v1 --designs residual_sr
+    python benchmarks/compare_generalisation.py --env ieds_gym/BearingForce-v1 --seeds 0 \
+        --designs residual_sr_long residual_sr_long_harm --more-seeds   # + 20 perturbed drives
+
+``--more-seeds`` adds two columns: the perturbed entry on 20 and Condition 2 on 10 further
+training-time seeds (``MORE_SEEDS``), where the margins between designs are the size of the
+seed-to-seed spread of the three default evaluation seeds.
 """
 
 from __future__ import annotations
@@ -54,11 +60,19 @@ DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_featu
            "residual_sr_long_wide", "residual_sr_long_rel2000", "residual_sr_long_floor",
            "residual_sr_long_sqrt", "residual_sr_long_cap", "residual_sr_long_cap03",
            "residual_sr_long_cap01", "residual_sr_long_floor_wide",
-           "residual_sr_long_floor_half")
+           "residual_sr_long_floor_half", "residual_sr_long_features",
+           "residual_sr_long_obsbase", "residual_sr_long_harm", "residual_sr_long_harm_features",
+           "residual_sr_long_short", "residual_sr_long_harm612",
+           "residual_sr_long_short_floor", "residual_sr_long_short_cap03",
+           "residual_sr_long_half")
 REFERENCES = ("qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 #: Training-time evaluation seeds (suite.TRAINING_EVAL_SEED_RANGE), disjoint from the lanes'
 #: seeds EVAL_SEED_OFFSET + seed used by the in-training evaluation of seeds 0-2.
 DEFAULT_EVAL_SEEDS = (10_100, 10_101, 10_102)
+#: ``--more-seeds``: further training-time evaluation seeds for the two entries where the
+#: designs differ by the drive in front of them (the perturbed drives' margins are the size of
+#: the seed-to-seed spread; Condition 2's load shock), beyond DEFAULT_EVAL_SEEDS.
+MORE_SEEDS = {"perturbed": tuple(range(10_110, 10_130)), "condition2": tuple(range(10_110, 10_120))}
 TORQUE_COLUMNS = ("condition1", "heldout_iqm", "perturbed", "sensor_offset", "condition2",
                   "score_iqm", "mean_torque_error_pct", "wall_s")
 BEARING_COLUMNS = ("fb_paper", "fb_heldout", "fb_perturbed", "condition1_Te_pp_red", "wall_s")
@@ -177,8 +191,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="runs/compare_generalisation")
     ap.add_argument("--eval-only", action="store_true", help="evaluate existing runs only")
     ap.add_argument("--json", default=None, help="write the table's numbers to this file")
+    ap.add_argument("--more-seeds", action="store_true",
+                    help="two more columns: the perturbed entry on 20 and Condition 2 on 10 "
+                         "further training-time seeds (MORE_SEEDS), the bearing z-force (or "
+                         "the Te p-p reduction) mean")
     args = ap.parse_args(argv)
     check_eval_seeds(args.eval_seeds)
+    for seeds in MORE_SEEDS.values():
+        check_eval_seeds(list(seeds))
     bearing = args.env.endswith("BearingForce-v1")
     entries = suite.default_suite(quick=args.quick)
     out = Path(args.out) / args.env.split("/", 1)[1]
@@ -187,11 +207,24 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in entries}
     refs = [registry.NONE] + [registry.get_policy(n) for n in REFERENCES]
+    more = [e for e in suite.default_suite() if e.name in MORE_SEEDS] if args.more_seeds else []
+    mkey = {"seeds": {k: list(v) for k, v in MORE_SEEDS.items()}, "suite": suite.SUITE_VERSION}
+    more_rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in more}
+
+    def evaluate_more(spec: evaluator.PolicySpec) -> dict[str, list[dict[str, Any]]]:
+        return {e.name: evaluator.evaluate_entry(spec, e, list(MORE_SEEDS[e.name]), args.env)
+                for e in more}
+
     for spec in refs:
         got = cached(out / "references" / f"{spec.name}.json", ekey,
                      lambda spec=spec: evaluate(spec, entries, args.eval_seeds, args.env))
         for e in entries:
             rows[e.name][spec.name] = got[e.name]
+        if more:
+            got = cached(out / "references" / f"{spec.name}_more_seeds.json", mkey,
+                         lambda spec=spec: evaluate_more(spec))
+            for e in more:
+                more_rows[e.name][spec.name] = got[e.name]
     print(f"references evaluated ({time.perf_counter() - t0:.0f} s)", flush=True)
     runs: dict[str, list[str]] = {}
     walls: dict[str, float] = {}
@@ -230,6 +263,13 @@ def main(argv: list[str] | None = None) -> int:
                                                              args.env))
             for e in entries:
                 rows[e.name][name] = got[e.name]
+            if more:
+                got = cached(run / "eval_more_seeds.json",
+                             {**mkey, "weights": pj["weights"]["sha256"]},
+                             lambda run=run, name=name: evaluate_more(
+                                 make_spec(run / "policy", name)))
+                for e in more:
+                    more_rows[e.name][name] = got[e.name]
             runs.setdefault(design, []).append(name)
             print(f"{name}: evaluated ({time.perf_counter() - t0:.0f} s so far)", flush=True)
     for e in entries:
@@ -238,14 +278,23 @@ def main(argv: list[str] | None = None) -> int:
                for n in [s.name for s in refs] + [r for rs in runs.values() for r in rs]}
     for n, w in walls.items():
         metrics[n]["wall_s"] = w
-    cols = BEARING_COLUMNS if bearing else TORQUE_COLUMNS
+    for e in more:
+        evaluator.add_paired_metrics(more_rows[e.name])
+        for n, rs in more_rows[e.name].items():
+            v = evaluator.finite([report.bearing_z(r) if bearing else r.get("Te_pp_reduction_pct")
+                                  for r in rs])
+            metrics[n][f"more_{e.name}"] = float(np.mean(v)) if v else math.nan
+    cols = (BEARING_COLUMNS if bearing else TORQUE_COLUMNS) \
+        + tuple(f"more_{e.name}" for e in more)
     heads = {"condition1": "Condition 1 [%]", "heldout_iqm": "held-out IQM [%]",
              "perturbed": "perturbed [%]", "sensor_offset": "sensor_offset [%]",
              "condition2": "Condition 2 [%]", "score_iqm": "score IQM",
              "mean_torque_error_pct": "max mean-torque change [%]",
              "wall_s": "training wall [s]",
              "fb_paper": "bearing z AC RMS, paper [N]", "fb_heldout": "held-out [N]",
-             "fb_perturbed": "perturbed [N]", "condition1_Te_pp_red": "Condition 1 Te p-p [%]"}
+             "fb_perturbed": "perturbed [N]", "condition1_Te_pp_red": "Condition 1 Te p-p [%]",
+             **{f"more_{k}": f"{k}, {len(v)} more seeds [{'N' if bearing else '%'}]"
+                for k, v in MORE_SEEDS.items()}}
     print()
     print(f"{args.env}, entries of suite {suite.SUITE_VERSION} with training-time evaluation "
           f"seeds {args.eval_seeds}; per design the mean over training seeds "
@@ -268,7 +317,9 @@ def main(argv: list[str] | None = None) -> int:
         for c in cols:
             m, lo, hi = t_interval([metrics[n].get(c, math.nan) for n in names])
             table[design][c] = [m, lo, hi]
-            digits = 0 if c == "wall_s" else (2 if c == "score_iqm" or bearing else 1)
+            digits = 0 if c == "wall_s" else (
+                3 if bearing and c.startswith("more_") else
+                2 if c == "score_iqm" or bearing else 1)
             cells.append(fmt(m, lo, hi, digits))
         div = sum(metrics[n]["n_diverged"] for n in names)
         print(f"| {design} | {len(names)}{f' ({div} div.)' if div else ''} | "
