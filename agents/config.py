@@ -28,7 +28,9 @@ File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
     [eval_env]     # overrides of [env] for the evaluation env
     [ppo]          # stable_baselines3.PPO arguments; net_arch, activation, log_std_init,
                    # ortho_init go to policy_kwargs; lr_schedule = "constant" | "linear"
-                   # (learning_rate decays linearly to 0 over the run)
+                   # (learning_rate decays linearly to 0 over the run); use_sde and
+                   # sde_sample_freq: gSDE, exploration noise held as a state-dependent map
+                   # for sde_sample_freq steps (-1: once per rollout)
     [train]        # n_envs, total_timesteps, seeds, eval_freq, n_eval_episodes,
                    # checkpoint_freq, export, torch_threads
     [vec_normalize] # enabled, norm_obs, norm_reward, clip_obs, clip_reward, epsilon,
@@ -151,6 +153,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "activation": _Key((str,), choices=("tanh", "relu")),
         "log_std_init": _Key((float, int), -20.0, 2.0),
         "ortho_init": _Key((bool,)),
+        "use_sde": _Key((bool,)),
+        "sde_sample_freq": _Key((int,), -1, 1_000_000),
     },
     "train": {
         "n_envs": _Key((int,), 1, 4096),
@@ -189,7 +193,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
             "batch_size": 64, "n_epochs": 10, "gamma": 0.99, "gae_lambda": 0.95,
             "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5,
             "target_kl": None, "net_arch": [64, 64], "activation": "tanh",
-            "log_std_init": 0.0, "ortho_init": True},
+            "log_std_init": 0.0, "ortho_init": True, "use_sde": False, "sde_sample_freq": -1},
     "train": {"n_envs": 8, "total_timesteps": 100_000, "seeds": [0], "eval_freq": 10_000,
               "n_eval_episodes": 1, "checkpoint_freq": 0, "export": "best", "torch_threads": 1},
     "vec_normalize": {"enabled": True, "norm_obs": True, "norm_reward": True,

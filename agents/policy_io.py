@@ -98,9 +98,9 @@ def export_policy(model: Any, out_dir: str | Path, *, vec_normalize: Any = None,
         raise ValueError("export_policy needs a flat Box observation space")
     if not isinstance(policy.action_space, spaces.Box) or len(policy.action_space.shape) != 1:
         raise ValueError("export_policy needs a flat Box action space")
-    if getattr(policy, "use_sde", False) or getattr(policy, "squash_output", False):
-        raise ValueError("export_policy supports the plain Gaussian actor (use_sde=False, "
-                         "squash_output=False)")
+    if getattr(policy, "squash_output", False):
+        raise ValueError("export_policy supports the Gaussian actor without squashing "
+                         "(squash_output=False)")
     if not isinstance(policy.pi_features_extractor, FlattenExtractor):
         raise ValueError("export_policy supports the FlattenExtractor of MlpPolicy only")
     arrays: dict[str, np.ndarray] = {}
@@ -120,7 +120,16 @@ def export_policy(model: Any, out_dir: str | Path, *, vec_normalize: Any = None,
             activation = act
     arrays["action_weight"] = policy.action_net.weight.detach().cpu().numpy().astype(np.float32)
     arrays["action_bias"] = policy.action_net.bias.detach().cpu().numpy().astype(np.float32)
-    arrays["log_std"] = policy.log_std.detach().cpu().numpy().astype(np.float32)
+    if getattr(policy, "use_sde", False):
+        # gSDE ([ppo] use_sde): the exploration noise is latent @ E, E ~ N(0, std^2) per
+        # (latent, action) element; the format keeps one std per action, that of a latent of
+        # ones, sqrt(sum_j std_jk^2): the export's stochastic predict explores as widely, with
+        # independent noise. The deterministic action (the mean) is the same network.
+        std = policy.action_dist.get_std(policy.log_std).detach().cpu().numpy()
+        log_std = 0.5 * np.log(np.sum(np.asarray(std, np.float64) ** 2, axis=0))
+    else:
+        log_std = policy.log_std.detach().cpu().numpy()
+    arrays["log_std"] = np.asarray(log_std, np.float32)
     out = Path(out_dir)
     wpath = out / WEIGHTS_FILE
     with atomic_open(wpath) as f:
@@ -261,8 +270,7 @@ class AgentPolicy:
 
     @property
     def residual_action(self) -> str | None:
-        """The residual agent's action, ``"dq"``, ``"harmonic"`` or ``"harmonic_6_12"``
-        (``[residual] action``;
+        """The residual agent's action, one of :data:`RESIDUAL_ACTIONS` (``[residual] action``;
         :class:`agents.wrappers.ResidualPolicy` reads it); None for a plain agent."""
         r = self.config.get("residual")
         return None if not r else str(r.get("action", "dq"))
@@ -342,10 +350,11 @@ class AgentPolicy:
 
 #: The agent's action in the residual mode (``residual.action`` of policy.json, ``[residual]
 #: action`` of a config, :mod:`agents.wrappers`): the d-q voltage, or harmonic coefficients of
-#: the orders given here (``"harmonic_6_12"`` leaves the fundamental to the base alone).
+#: the orders given here (``"harmonic_6_12"`` leaves the fundamental to the base alone), or a
+#: scale of the base's own action (``"scale"``).
 RESIDUAL_HARMONIC_ORDERS: dict[str, tuple[int, ...]] = {"harmonic": (1, 6, 12),
                                                          "harmonic_6_12": (6, 12)}
-RESIDUAL_ACTIONS: tuple[str, ...] = ("dq", *RESIDUAL_HARMONIC_ORDERS)
+RESIDUAL_ACTIONS: tuple[str, ...] = ("dq", *RESIDUAL_HARMONIC_ORDERS, "scale")
 
 
 def _validate_config(cfg: dict[str, Any], source: str) -> None:

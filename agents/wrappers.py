@@ -44,6 +44,12 @@ policy whose correction is a steady harmonic then needs only constant outputs, a
 reads the demodulated errors (``observation="features"``) can close a proportional harmonic
 loop on top of the base's resonant ones.
 
+With ``action="scale"`` the agent scales the base instead: two numbers in [-1, 1] and the
+applied voltage ``clip(base x (1 + residual_gain x a), -1, 1)`` per axis, a learned gain
+schedule of the classical controller. A resonant base leaves a steady residual of each
+drive's own harmonic disturbance in inverse proportion to its loop gain, so a larger gain
+shrinks it on every drive alike, where an added voltage helps one drive and hurts the next.
+
 :class:`ResidualPolicy` evaluates an agent and its base as one policy (for the leaderboard).
 """
 
@@ -147,10 +153,13 @@ def _check_action(action: str) -> str:
 
 
 def residual_action_names(action: str) -> tuple[str, ...]:
-    """The agent's action elements under ``action``: ``("a_d", "a_q")`` for ``"dq"``, else
-    the coefficients of ``tasks.HARMONIC_ACTION_NAMES`` of its orders, in that order."""
+    """The agent's action elements under ``action``: ``("a_d", "a_q")`` for ``"dq"``,
+    ``("scale_d", "scale_q")`` for ``"scale"``, else the coefficients of
+    ``tasks.HARMONIC_ACTION_NAMES`` of its orders, in that order."""
     if _check_action(action) == "dq":
         return ("a_d", "a_q")
+    if action == "scale":
+        return ("scale_d", "scale_q")
     orders = RESIDUAL_HARMONIC_ORDERS[action]
     return tuple(n for n in T.HARMONIC_ACTION_NAMES if int(n.split("_")[1][3:]) in orders)
 
@@ -164,14 +173,18 @@ def _agent_action_space(action: str, env_space: spaces.Box) -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (len(residual_action_names(action)),), np.float32)
 
 
-def residual_voltage(action: str, agent_action: np.ndarray, obs: np.ndarray) -> np.ndarray:
-    """The agent's d-q residual (N, 2) in units of the action range: its action itself
-    (``"dq"``), or its harmonic coefficients (N, n_coef) synthesised at the sampled
-    electrical angle of ``obs`` (N, n_obs) (``"harmonic"``, ``"harmonic_6_12"``; module
-    docstring)."""
+def residual_voltage(action: str, agent_action: np.ndarray, obs: np.ndarray,
+                     base_action: np.ndarray) -> np.ndarray:
+    """The agent's d-q residual (N, 2) in units of the action range, before the gain: its
+    action itself (``"dq"``); its harmonic coefficients (N, n_coef) synthesised at the sampled
+    electrical angle of ``obs`` (N, n_obs) (``"harmonic"``, ``"harmonic_6_12"``); or, for
+    ``"scale"``, its action (clipped to [-1, 1]) times the base's action ``base_action`` (N, 2)
+    per axis, so that the applied voltage is ``base x (1 + gain x a)`` (module docstring)."""
     a = np.asarray(agent_action, np.float64)
     if action == "dq":
         return a
+    if action == "scale":
+        return np.clip(a, -1.0, 1.0) * np.asarray(base_action, np.float64)
     names = residual_action_names(action)
     if len(names) != T.N_HARMONIC_ACTION:  # the orders left out are zero
         full = np.zeros((*a.shape[:-1], T.N_HARMONIC_ACTION))
@@ -247,7 +260,7 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise gym.error.ResetNeeded("call reset() before step()")
         base = self._base
         r = residual_voltage(self.action, np.asarray(action).reshape(self.action_space.shape),
-                             self._obs)
+                             self._obs, base)
         applied = combine_actions(base, r, self.residual_gain)
         obs, reward, terminated, truncated, info = self.env.step(applied)
         info["base_action"] = base.astype(np.float32)
@@ -314,7 +327,7 @@ class ResidualVecEnvWrapper(VecEnvWrapper):
     def step_async(self, actions: np.ndarray) -> None:
         if self._base is None or self._obs is None:
             raise RuntimeError("call reset() before step()")
-        r = residual_voltage(self.action, np.asarray(actions), self._obs)
+        r = residual_voltage(self.action, np.asarray(actions), self._obs, self._base)
         self._applied = combine_actions(self._base, r, self.residual_gain)
         self.venv.step_async(self._applied)
 
@@ -487,7 +500,7 @@ class ResidualPolicy:
         a_agent, s_agent = self.agent.predict(seen, state=s_agent, episode_start=start,
                                               deterministic=deterministic)
         a_agent = np.asarray(a_agent).reshape(batch.shape[0], -1)
-        a = combine_actions(a_base, residual_voltage(self.action, a_agent, batch),
+        a = combine_actions(a_base, residual_voltage(self.action, a_agent, batch, a_base),
                             self.residual_gain)
         return (a[0] if single else a), (s_agent, s_base)
 

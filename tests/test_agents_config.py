@@ -102,7 +102,8 @@ def _with(section: str | None, key: str, value) -> dict:
     ("vec_normalize", "relative_window", -1, r"relative_window = -1 is out of range"),
     ("residual", "gain", 2.0, r"\[residual\] gain = 2.0 is out of range"),
     ("residual", "action", "fourier", r"\[residual\] action = 'fourier' is not allowed; "
-                                      r"allowed: one of \['dq', 'harmonic', 'harmonic_6_12'\]"),
+                                      r"allowed: one of \['dq', 'harmonic', 'harmonic_6_12', "
+                                      r"'scale'\]"),
     ("residual", "observe_base", 1, r"observe_base = 1 has the wrong type; allowed: true/false"),
     ("env", "reward_mode", "bearing_force", r"unknown key\(s\) \['reward_mode'\] in \[env\].*"
                                             r"reward_mode comes from env_id"),
@@ -116,6 +117,8 @@ def _with(section: str | None, key: str, value) -> dict:
     (None, "config_version", 2, r"config_version = 2 is not supported; allowed: 1"),
     (None, "env_id", "ieds_gym/Speed-v0", r"env_id = 'ieds_gym/Speed-v0' is unknown; allowed"),
     ("ppo", "target_kl", -0.1, r"target_kl = -0.1 is out of range"),
+    ("ppo", "use_sde", "yes", r"\[ppo\] use_sde = 'yes' has the wrong type; allowed: true/false"),
+    ("ppo", "sde_sample_freq", -2, r"\[ppo\] sde_sample_freq = -2 is out of range"),
     ("ppo", "lr_schedule", "cosine", r"lr_schedule = 'cosine' is not allowed; allowed: one of "
                                      r"\['constant', 'linear'\]"),
 ])

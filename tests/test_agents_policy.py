@@ -477,7 +477,7 @@ def test_harmonic_residual_synthesises_the_coefficients_at_the_observed_angle():
     one = np.zeros((1, T.N_HARMONIC_ACTION))
     one[0, T.HARMONIC_ACTION_NAMES.index("q_cos1")] = 1.0
     o = o_ref[:1]
-    np.testing.assert_allclose(residual_voltage("harmonic", one, o),
+    np.testing.assert_allclose(residual_voltage("harmonic", one, o, np.zeros((1, 2))),
                                [[0.0, o[0, T.O_COS1]]], atol=1e-6)
     # "harmonic_6_12": the 8 coefficients of the orders 6 and 12, the fundamental's are zero
     names = residual_action_names("harmonic_6_12")
@@ -487,13 +487,38 @@ def test_harmonic_residual_synthesises_the_coefficients_at_the_observed_angle():
     c12 = np.zeros((2, T.N_HARMONIC_ACTION))
     for j, n in enumerate(names):
         c12[:, T.HARMONIC_ACTION_NAMES.index(n)] = c8[:, j]
-    np.testing.assert_allclose(residual_voltage("harmonic_6_12", c8, o_ref),
-                               residual_voltage("harmonic", c12, o_ref), atol=0)
+    np.testing.assert_allclose(residual_voltage("harmonic_6_12", c8, o_ref, None),
+                               residual_voltage("harmonic", c12, o_ref, None), atol=0)
     assert ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0]), CountingBase(),
                                  action="harmonic_6_12").action_space.shape == (8,)
     with pytest.raises(ValueError, match=r"residual action = 'fourier' is unknown; allowed: "
-                                         r"\['dq', 'harmonic', 'harmonic_6_12'\]"):
+                                         r"\['dq', 'harmonic', 'harmonic_6_12', 'scale'\]"):
         ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0]), CountingBase(), action="fourier")
+
+
+def test_scale_residual_multiplies_the_base_action():
+    kw = dict(episode_duration=0.0005)
+    venv = ResidualVecEnvWrapper(make_sb3_vec_env(IDS[0], num_envs=2, **kw), CountingBase(),
+                                 0.5, action="scale")
+    ref, ref_base = make_sb3_vec_env(IDS[0], num_envs=2, **kw), CountingBase()
+    assert venv.action_space.shape == (2,)
+    venv.reset()
+    o_ref = ref.reset()
+    state, start = None, np.ones(2, bool)
+    rng = np.random.default_rng(3)
+    for _ in range(7):
+        a = rng.uniform(-1.5, 1.5, (2, 2)).astype(np.float32)
+        b, state = ref_base.predict(o_ref, state, start)
+        want = np.clip(b * (1.0 + 0.5 * np.clip(a, -1, 1)), -1, 1)  # base x (1 + gain a)
+        b64 = b.astype(np.float64)
+        o_ref, r_ref, start, _ = ref.step(combine_actions(b64, np.clip(a, -1, 1) * b64, 0.5))
+        obs, r, _, _ = venv.step(a)
+        np.testing.assert_allclose(venv._applied, want, atol=1e-6)
+        np.testing.assert_array_equal(obs, o_ref)
+        np.testing.assert_array_equal(r, r_ref)
+    # a zero base stays zero whatever the agent says
+    np.testing.assert_array_equal(residual_voltage("scale", np.ones((1, 2)), o_ref[:1],
+                                                   np.zeros((1, 2))), np.zeros((1, 2)))
 
 
 def test_residual_policy_reads_the_base_action_and_synthesises_harmonics():
@@ -562,3 +587,22 @@ def test_residual_options_survive_export_and_load(tmp_path):
     (out / "policy.json").write_text(json.dumps(cfg))
     with pytest.raises(PolicyLoadError, match="residual.action must be"):
         load_policy(out)
+
+
+def test_gsde_policy_exports_its_mean_network_and_a_per_action_std(tmp_path):
+    venv = make_sb3_vec_env(IDS[0], num_envs=2, full_info=False, episode_duration=0.002)
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0, device="cpu",
+                use_sde=True, sde_sample_freq=4, policy_kwargs=dict(net_arch=[8],
+                                                                     log_std_init=-2.0))
+    model.learn(32)
+    out = export_policy(model, tmp_path / "p", env_id=IDS[0],
+                        env_kwargs={"episode_duration": 0.002})
+    pol = load_policy(out)
+    obs = _observations(16)
+    np.testing.assert_allclose(pol.predict(obs)[0],
+                               model.predict(obs, deterministic=True)[0], atol=1e-5)
+    # the std of a latent of ones: sqrt(sum_j std_jk^2) over the 8 latent elements
+    std = model.policy.action_dist.get_std(model.policy.log_std).detach().numpy()
+    np.testing.assert_allclose(pol._std, np.sqrt((std.astype(np.float64) ** 2).sum(0)),
+                               rtol=1e-6)
+    assert std.shape == (8, 2) and np.all(pol._std > std.max(0))
