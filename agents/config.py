@@ -41,8 +41,9 @@ File layout (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                    # agents.wrappers.RelativeRewardVecEnvWrapper)
     [residual]     # enabled, base (name of the base policy the caller passes), gain,
                    # observe_base (the agent also reads the base's action), action = "dq" |
-                   # "harmonic" | "harmonic_6_12" (the agent's action: the d-q voltage or
-                   # harmonic coefficients; agents.wrappers.RESIDUAL_ACTIONS)
+                   # "harmonic" | "harmonic_6_12" | "scale" (the agent's action: the d-q
+                   # voltage, harmonic coefficients, or a scale of the base's action;
+                   # agents.wrappers)
 """
 
 from __future__ import annotations

@@ -8,7 +8,10 @@ A policy directory holds
 * ``policy.json``: format and version, the architecture (hidden sizes, activation), the
   observation normalisation (VecNormalize mean, var, epsilon, clip), the env id and the
   ``gymnasium.make`` arguments it was trained with (action mode, action period, max voltage,
-  scenario ...), the residual settings if any, the training budget, and the SHA-256 of
+  scenario ...), the residual settings if any (``{"base", "gain"}``, plus ``observe_base``
+  and ``action`` when not False / "dq": then the agent reads the base's action after the
+  env's observation, and its action is what :data:`RESIDUAL_ACTIONS` names, so its shapes are
+  the residual wrapper's, not the env's), the training budget, and the SHA-256 of
   ``policy.npz``.
 
 :func:`export_policy` writes one from a stable-baselines3 ``PPO`` (``MlpPolicy``) and its
@@ -43,6 +46,7 @@ from ieds_gym._io import (
     write_json,
     write_manifest,
 )
+from ieds_gym.tasks import HARMONIC_ORDERS
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "PICKLE_SUFFIXES", "AgentPolicy", "PolicyLoadError",
            "SB3ZipPolicy", "UntrustedFileError", "export_policy", "export_sb3_archive",
@@ -84,7 +88,8 @@ def export_policy(model: Any, out_dir: str | Path, *, vec_normalize: Any = None,
     :param name: a short name (default: the directory name).
     :param training: budget and provenance (timesteps, wall time, machine, command ...).
     :param residual: ``{"base": name, "gain": g}`` for a residual agent (with
-        ``"observe_base": True`` when it reads the base's action), else None.
+        ``"observe_base": True`` when it reads the base's action and ``"action"`` when it is
+        not ``"dq"``: :func:`residual_export`), else None.
     :return: the directory.
     :raises ValueError: the model is not a plain MLP Gaussian actor.
     """
@@ -352,7 +357,7 @@ class AgentPolicy:
 #: action`` of a config, :mod:`agents.wrappers`): the d-q voltage, or harmonic coefficients of
 #: the orders given here (``"harmonic_6_12"`` leaves the fundamental to the base alone), or a
 #: scale of the base's own action (``"scale"``).
-RESIDUAL_HARMONIC_ORDERS: dict[str, tuple[int, ...]] = {"harmonic": (1, 6, 12),
+RESIDUAL_HARMONIC_ORDERS: dict[str, tuple[int, ...]] = {"harmonic": HARMONIC_ORDERS,
                                                          "harmonic_6_12": (6, 12)}
 RESIDUAL_ACTIONS: tuple[str, ...] = ("dq", *RESIDUAL_HARMONIC_ORDERS, "scale")
 

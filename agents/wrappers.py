@@ -160,8 +160,11 @@ def residual_action_names(action: str) -> tuple[str, ...]:
         return ("a_d", "a_q")
     if action == "scale":
         return ("scale_d", "scale_q")
-    orders = RESIDUAL_HARMONIC_ORDERS[action]
-    return tuple(n for n in T.HARMONIC_ACTION_NAMES if int(n.split("_")[1][3:]) in orders)
+    # HARMONIC_ACTION_NAMES: axis-major (d, then q), then order, then (cos, sin)
+    n_h = len(T.HARMONIC_ORDERS)
+    keep = [j for j, h in enumerate(T.HARMONIC_ORDERS) if h in RESIDUAL_HARMONIC_ORDERS[action]]
+    return tuple(T.HARMONIC_ACTION_NAMES[2 * (axis * n_h + j) + trig]
+                 for axis in (0, 1) for j in keep for trig in (0, 1))
 
 
 def _agent_action_space(action: str, env_space: spaces.Box) -> spaces.Box:
@@ -206,10 +209,12 @@ def _observe_base_space(space: spaces.Space, n_act: int) -> spaces.Box:
 class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """A single env whose action is a residual on top of ``base_policy`` (module docstring).
 
-    The action space is the env's (``Box(-1, 1, (2,))`` for ``action_mode="dq"``); the applied
-    action is ``clip(a_base(obs) + residual_gain * clip(action, -1, 1), -1, 1)`` with ``obs``
-    the observation the agent acts on. ``info["base_action"]`` and ``info["applied_action"]``
-    report both parts.
+    With ``action="dq"`` (the default) the action space is the env's (``Box(-1, 1, (2,))`` for
+    ``action_mode="dq"``) and the applied action is
+    ``clip(a_base(obs) + residual_gain * clip(action, -1, 1), -1, 1)`` with ``obs`` the
+    observation the agent acts on; the other ``action`` values change what the agent's action
+    means (:func:`residual_voltage`), not the env's. ``info["base_action"]`` and
+    ``info["applied_action"]`` report both parts.
 
     :param env: the env (its action space a ``Box``).
     :param base_policy: an object with SB3's batched ``predict``; called with one-row batches,
