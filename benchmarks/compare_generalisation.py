@@ -66,7 +66,8 @@ DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_featu
            "residual_sr_long_short_floor", "residual_sr_long_short_cap03",
            "residual_sr_long_half", "residual_sr_long_scale",
            "residual_sr_long_sde", "residual_sr_long_scale_sde",
-           "residual_sr_long_features_floor", "residual_sr_long_features_cap03")
+           "residual_sr_long_features_floor", "residual_sr_long_features_cap03",
+           "residual_sr_long_obsbase_sde", "residual_sr_long_obsbase_short")
 REFERENCES = ("qpmr_ffhc", "qpmr_ffhc_tuned", "speed_resonant")
 #: Training-time evaluation seeds (suite.TRAINING_EVAL_SEED_RANGE), disjoint from the lanes'
 #: seeds EVAL_SEED_OFFSET + seed used by the in-training evaluation of seeds 0-2.
