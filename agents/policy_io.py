@@ -419,17 +419,6 @@ def _validate_config(cfg: dict[str, Any], source: str) -> None:
          f"residual.action must be one of {list(RESIDUAL_ACTIONS)}")
 
 
-class _ZeroBase:
-    """A base policy that always answers 0 (the zip export's check of a residual agent)."""
-
-    def __init__(self, n_act: int) -> None:
-        self.n_act = n_act
-
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        return np.zeros((np.asarray(observation).shape[0], self.n_act), np.float32), state
-
-
 def residual_export(residual: Mapping[str, Any]) -> dict[str, Any]:
     """What an exported policy records of its ``[residual]`` section: the base and the gain,
     and ``observe_base`` / ``action`` when not their defaults (absent, they read False and
@@ -654,10 +643,12 @@ def export_sb3_archive(zip_path: str | Path, out_dir: str | Path, *,
     env = gym.make(env_id, **make_env_kwargs(env_kwargs))
     if residual and (residual.get("observe_base") or residual.get("action", "dq") != "dq"):
         # the agent's spaces are the residual wrapper's; the check below compares the two
-        # networks, so a zero base action serves
+        # networks, so a zero base action (no compensation) serves
+        from ieds_gym.evaluation import ZeroPolicy
+
         from .wrappers import ResidualActionWrapper
 
-        env = ResidualActionWrapper(env, _ZeroBase(int(np.prod(env.action_space.shape or ()))),
+        env = ResidualActionWrapper(env, ZeroPolicy(int(np.prod(env.action_space.shape or ()))),
                                     residual["gain"], bool(residual.get("observe_base")),
                                     residual.get("action", "dq"))
     try:

@@ -56,11 +56,10 @@ class Scaled:
 
 def line(rec: np.ndarray, col: int, f: float, start: float) -> float:
     """Amplitude of the line at ``f`` of record column ``col`` after ``start`` s of the
-    episode (a lock-in over the whole-period window of the metrics module)."""
+    episode (over whole periods, so the rectangular window is exact)."""
     t = rec[:, L.R_T]
     sl = metrics.whole_period_window(t, f, t_start=t[0] + start)
-    x = rec[sl, col] - rec[sl, col].mean()
-    return float(2.0 * abs(np.mean(x * np.exp(-2j * np.pi * f * t[sl]))))
+    return metrics.line_amplitude(t[sl], rec[sl, col], f, window="rect")
 
 
 def main(argv: list[str] | None = None) -> int:
