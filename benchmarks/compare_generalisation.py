@@ -38,6 +38,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -108,9 +109,13 @@ def make_spec(policy_dir: Path, name: str) -> evaluator.PolicySpec:
     return evaluator.PolicySpec(name, make, pol.interface_kwargs, kind="agent")
 
 
-def evaluate(spec: evaluator.PolicySpec, entries: list[suite.SuiteEntry], seeds: list[int],
+def evaluate(spec: evaluator.PolicySpec, entries: list[suite.SuiteEntry],
+             seeds: Sequence[int] | Mapping[str, Sequence[int]],
              env_id: str) -> dict[str, list[dict[str, Any]]]:
-    return {e.name: evaluator.evaluate_entry(spec, e, seeds, env_id) for e in entries}
+    """Per entry, the rows of ``spec`` on the seeds (one list for all, or one per entry)."""
+    return {e.name: evaluator.evaluate_entry(
+        spec, e, list(seeds[e.name] if isinstance(seeds, Mapping) else seeds), env_id)
+        for e in entries}
 
 
 def cached(path: Path, key: dict[str, Any], compute: Any) -> Any:
@@ -214,10 +219,6 @@ def main(argv: list[str] | None = None) -> int:
     mkey = {"seeds": {k: list(v) for k, v in MORE_SEEDS.items()}, "suite": suite.SUITE_VERSION}
     more_rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in more}
 
-    def evaluate_more(spec: evaluator.PolicySpec) -> dict[str, list[dict[str, Any]]]:
-        return {e.name: evaluator.evaluate_entry(spec, e, list(MORE_SEEDS[e.name]), args.env)
-                for e in more}
-
     for spec in refs:
         got = cached(out / "references" / f"{spec.name}.json", ekey,
                      lambda spec=spec: evaluate(spec, entries, args.eval_seeds, args.env))
@@ -225,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
             rows[e.name][spec.name] = got[e.name]
         if more:
             got = cached(out / "references" / f"{spec.name}_more_seeds.json", mkey,
-                         lambda spec=spec: evaluate_more(spec))
+                         lambda spec=spec: evaluate(spec, more, MORE_SEEDS, args.env))
             for e in more:
                 more_rows[e.name][spec.name] = got[e.name]
     print(f"references evaluated ({time.perf_counter() - t0:.0f} s)", flush=True)
@@ -269,8 +270,8 @@ def main(argv: list[str] | None = None) -> int:
             if more:
                 got = cached(run / "eval_more_seeds.json",
                              {**mkey, "weights": pj["weights"]["sha256"]},
-                             lambda run=run, name=name: evaluate_more(
-                                 make_spec(run / "policy", name)))
+                             lambda run=run, name=name: evaluate(
+                                 make_spec(run / "policy", name), more, MORE_SEEDS, args.env))
                 for e in more:
                     more_rows[e.name][name] = got[e.name]
             runs.setdefault(design, []).append(name)
