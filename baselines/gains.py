@@ -335,7 +335,9 @@ def _cached_tables(params: IEDSParams, harmonics: tuple[int, ...], w_max: float,
 PAPER_FFHC_GAIN_SCALE = 0.2
 
 #: Gains of the tuned QPMR+FFHC, from ``python -m baselines.tune`` (coordinate search on the
-#: tuning set, evaluation scenarios held out). Keys are dotted config fields.
+#: tuning set, evaluation scenarios held out). Keys are dotted config fields. Kept from the
+#: three-pass search on the v0 physics: on the present physics they score 0.389 on the
+#: tuning set, the converged search on the same grid 0.375 (docs/BASELINES.md).
 TUNED: dict[str, float] = {
     "qpmr.kr_over_kp": 25.0,
     "qpmr.w_c": 5.0,
@@ -347,13 +349,15 @@ TUNED: dict[str, float] = {
 
 
 #: Gains of the speed-resonant reference, from ``python -m baselines.tune --controller
-#: speed_resonant`` (same procedure, its tuning set includes a sensor-offset drive).
+#: speed_resonant`` (same procedure, its tuning set includes a sensor-offset drive; the
+#: search run to convergence on the grid of 2026-12-20, whose narrower resonances and higher
+#: loop gains the earlier grid lacked: objective 0.136 against 0.181 of the earlier gains).
 SPEED_TUNED: dict[str, float] = {
-    "qpmr.kr_over_kp": 50.0,
-    "qpmr.w_c": 5.0,
-    "speed.loop_gain": 8.0,
-    "speed.w_c": 5.0,
-    "speed.u_max": 2.0,
+    "qpmr.kr_over_kp": 100.0,
+    "qpmr.w_c": 0.5,
+    "speed.loop_gain": 32.0,
+    "speed.w_c": 0.5,
+    "speed.u_max": 3.0,
 }
 
 

@@ -14,7 +14,7 @@
     harmonic part, high-pass at f_s / 2, over 0.6-0.9 s). A candidate is refused when it
     diverges, moves the mean torque by more than 1 % in steady state, or clips the action in
     more than 1 % of the periods. Each parameter in turn is set to the best value of its grid
-    (:data:`GRIDS`), the others held; three passes.
+    (:data:`GRIDS`), the others held; passes until one changes nothing (at most ten).
 
 ``python -m baselines.tune --controller speed_resonant``
     The same search for the speed-resonant reference, on the same set plus a sensor-offset
@@ -27,7 +27,6 @@ The winning values are copied by hand into :data:`baselines.gains.TUNED` and
 from __future__ import annotations
 
 import argparse
-import itertools
 import time
 from typing import Any
 
@@ -85,10 +84,10 @@ GRIDS: dict[str, dict[str, tuple[Any, ...]]] = {
         "ffhc.e_max": (15.0, 30.0, 45.0),
     },
     "speed_resonant": {
-        "qpmr.kr_over_kp": (10.0, 25.0, 50.0, 100.0),
-        "qpmr.w_c": (5.0, 10.0, 20.0, 40.0),
-        "speed.loop_gain": (1.0, 2.0, 4.0, 8.0, 16.0, 32.0),
-        "speed.w_c": (5.0, 10.0, 20.0, 40.0),
+        "qpmr.kr_over_kp": (10.0, 25.0, 50.0, 100.0, 200.0),
+        "qpmr.w_c": (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0),
+        "speed.loop_gain": (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0),
+        "speed.w_c": (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0),
         "speed.u_max": (1.0, 2.0, 3.0, 5.0, 10.0),
     },
 }
@@ -142,22 +141,28 @@ def tuning_objectives(cfgs: list[HCCConfig], scenarios: tuple[Scenario, ...],
 
 
 def coordinate_search(base: HCCConfig, grid: dict[str, tuple[Any, ...]],
-                      scenarios: tuple[Scenario, ...], passes: int = 3, dt: float = 20e-6,
+                      scenarios: tuple[Scenario, ...], passes: int = 10, dt: float = 20e-6,
                       verbose: bool = True) -> tuple[dict[str, Any], float, list[tuple]]:
-    """Coordinate search over ``grid`` from ``base``; returns (best overrides, objective, log)."""
+    """Coordinate search over ``grid`` from ``base``, pass after pass until a whole pass
+    changes nothing (at most ``passes``); returns (best overrides, objective, log)."""
     current = {k: _get(base, k) for k in grid}
     best_obj = tuning_objectives([apply_overrides(base, current)], scenarios, dt)[0][0]
     log = [("start", str(current), f"{best_obj:.4f}")]
-    for p, name in itertools.product(range(passes), grid):
-        values = [v for v in grid[name] if v != current[name]]
-        trials = [{**current, name: v} for v in values]
-        objs = tuning_objectives([apply_overrides(base, t) for t in trials], scenarios, dt)
-        for v, trial, (obj, _) in zip(values, trials, objs, strict=True):
-            if obj < best_obj - 1e-6:
-                best_obj, current = obj, trial
-                log.append((f"pass {p + 1}", f"{name} = {v}", f"{obj:.4f}"))
-                if verbose:
-                    print(f"  pass {p + 1}: {name} = {v} -> {obj:.4f}", flush=True)
+    for p in range(passes):
+        changed = False
+        for name in grid:
+            values = [v for v in grid[name] if v != current[name]]
+            trials = [{**current, name: v} for v in values]
+            objs = tuning_objectives([apply_overrides(base, t) for t in trials], scenarios, dt)
+            for v, trial, (obj, _) in zip(values, trials, objs, strict=True):
+                if obj < best_obj - 1e-6:
+                    best_obj, current, changed = obj, trial, True
+                    log.append((f"pass {p + 1}", f"{name} = {v}", f"{obj:.4f}"))
+                    if verbose:
+                        print(f"  pass {p + 1}: {name} = {v} -> {obj:.4f}", flush=True)
+        if not changed:
+            log.append((f"pass {p + 1}", "no change: converged", f"{best_obj:.4f}"))
+            break
     return current, best_obj, log
 
 

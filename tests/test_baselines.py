@@ -304,3 +304,38 @@ def test_condition2_figures_use_the_leaderboard_window():
     assert (got.start, got.end) == pytest.approx((want.start, want.end), abs=1e-12)
     assert got.highpass is want.highpass is False
     assert figure_window(condition1()).start == metrics_start(condition1())
+
+
+def test_coordinate_search_runs_passes_until_one_changes_nothing(monkeypatch):
+    # an objective whose best w_c depends on the loop gain (a tilted valley in log space), so
+    # the first pass does not end at the optimum: the search keeps passing, stops at the first
+    # pass without a change, and ends where no single-coordinate move improves; started at
+    # the optimum it stops after one pass
+    from baselines import tune
+    from baselines.gains import HCCConfig, QPMRGains, SpeedResonantGains
+
+    def f(k, w):
+        lk, lw = math.log2(k) - 5.0, math.log2(w) - 1.0
+        return lk ** 2 + lw ** 2 - 0.6 * lk * lw
+
+    def fake(cfgs, scenarios, dt=20e-6):
+        return [(f(c.speed.loop_gain, c.speed.w_c), []) for c in cfgs]
+
+    monkeypatch.setattr(tune, "tuning_objectives", fake)
+    grid = {"speed.loop_gain": tuple(2.0 ** i for i in range(8)),
+            "speed.w_c": tuple(2.0 ** i for i in range(-3, 5))}
+
+    def search(k0, w0):
+        base = HCCConfig(qpmr=QPMRGains(), speed=SpeedResonantGains(loop_gain=k0, w_c=w0))
+        return tune.coordinate_search(base, grid, (), verbose=False)
+
+    best, obj, log = search(1.0, 0.125)
+    k, w = best["speed.loop_gain"], best["speed.w_c"]
+    assert obj == f(k, w)
+    assert all(f(k2, w) >= obj for k2 in grid["speed.loop_gain"])
+    assert all(f(k, w2) >= obj for w2 in grid["speed.w_c"])
+    assert (k, w) == (32.0, 2.0)  # here that is the grid's best point
+    assert log[-1] == ("pass 3", "no change: converged", f"{obj:.4f}")
+    assert sorted({row[0] for row in log[1:-1]}) == ["pass 1", "pass 2"]
+    _, _, log = search(32.0, 2.0)
+    assert log[1:] == [("pass 1", "no change: converged", "0.0000")]
