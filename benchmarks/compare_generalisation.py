@@ -18,7 +18,8 @@ interval would understate the spread). For the bearing-force id
 the bearing z-force AC RMS (mean of shafts 1-3) per group replaces the torque columns.
 
 Usage (one job at a time on the 2-core machine; runs and evaluations are reused when their
-outputs exist, so an interrupted comparison continues)::
+outputs exist, so an interrupted comparison continues; an evaluation is redone when the code of
+``ieds_gym``, ``baselines`` or ``agents`` changed, since a residual agent's base is code)::
 
     python benchmarks/compare_generalisation.py                     # all designs, 3 seeds
     python benchmarks/compare_generalisation.py --designs plain residual_sr --timesteps 500000
@@ -53,6 +54,7 @@ from agents.policy_io import load_policy  # noqa: E402
 from agents.train import residual_base, train  # noqa: E402
 from agents.wrappers import ResidualPolicy  # noqa: E402
 from ieds_gym.evaluation import evaluator, registry, report, suite  # noqa: E402
+from ieds_gym.evaluation.cache import code_digest  # noqa: E402
 from ieds_gym.evaluation.stats import iqm  # noqa: E402
 
 DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_features",
@@ -210,13 +212,18 @@ def main(argv: list[str] | None = None) -> int:
     bearing = args.env.endswith("BearingForce-v1")
     entries = suite.default_suite(quick=args.quick)
     out = Path(args.out) / args.env.split("/", 1)[1]
+    refs = [registry.NONE] + [registry.get_policy(n) for n in REFERENCES]
+    # the code of the simulator, the baselines (every residual's base; imported by the
+    # registry above) and the agents: an edited gain or kernel re-evaluates instead of
+    # reusing a stale row
+    code = {p: code_digest(p) for p in ("ieds_gym", "baselines", "agents")}
     ekey = {"seeds": args.eval_seeds, "entries": [e.name for e in entries],
-            "suite": suite.SUITE_VERSION}
+            "suite": suite.SUITE_VERSION, "code": code}
     t0 = time.perf_counter()
     rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in entries}
-    refs = [registry.NONE] + [registry.get_policy(n) for n in REFERENCES]
     more = [e for e in suite.default_suite() if e.name in MORE_SEEDS] if args.more_seeds else []
-    mkey = {"seeds": {k: list(v) for k, v in MORE_SEEDS.items()}, "suite": suite.SUITE_VERSION}
+    mkey = {"seeds": {k: list(v) for k, v in MORE_SEEDS.items()}, "suite": suite.SUITE_VERSION,
+            "code": code}
     more_rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in more}
 
     for spec in refs:
