@@ -59,7 +59,3 @@ def install(stream: TextIO | None = None) -> None:
     _state.update(installed=True, stream=stream)
     atexit.register(_report)
 
-
-def compile_seconds() -> float:
-    """Seconds spent compiling since :func:`install` (0.0 when everything came from cache)."""
-    return float(_state["total"])

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -40,9 +40,6 @@ from . import metrics
 #: leaves a wide margin and still gives Condition 1 a 1.0 s window (66 electrical periods).
 CONVERGENCE_S = 0.3
 
-PAPER_FIGURES_NOTE = ("paper: Cui et al. 2025, Sec. 3.2.1, 4.2.1 and Table 8; mean mesh forces "
-                      "in the paper follow its eq. 18-19, which inflate them (docs/MODEL.md §8)")
-
 
 @dataclass
 class SimulationResult:
@@ -59,7 +56,6 @@ class SimulationResult:
     signals: dict[str, np.ndarray]
     summary: dict[str, Any]
     status: int = L.ST_OK
-    extras: dict[str, Any] = field(default_factory=dict)
     records: np.ndarray | None = None  # (n, layout.N_REC), the raw records of the signals
 
 

@@ -17,8 +17,8 @@ Two schemes (``layout.INTEGRATORS``, chosen by ``ip[IP_INTEGRATOR]``):
 
 ``rhs`` has the signature of an ODE right-hand side with held inputs, so
 ``scipy.integrate.solve_ivp`` can integrate the very same equations as an oracle.
-``run_lane`` steps one drive; ``run_batch`` steps N drives in parallel (``prange``) over the
-same scalar code, so every lane equals the single drive bit for bit.
+``run_lane`` steps one drive; the batched env (``ieds_gym.envs``) runs the same scalar code
+over its lanes in parallel, so every lane equals the single drive bit for bit.
 
 Hand-written numba kernels: this is the hot loop (about 10^5 steps per simulated second).
 """
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, prange
+from numba import njit
 
 from . import layout as L
 from .control import control_update, sample_into
@@ -365,21 +365,3 @@ def run_lane(x, c, ic, p, ip, comp, ext, rec, work) -> tuple[int, int]:
         if st != L.ST_OK:
             return k + 1, st
     return n, L.ST_OK
-
-
-@njit(cache=True, parallel=True)
-def run_batch(X, C, IC, P, IP, comp, ext, rec, work, n_done, status) -> None:
-    """``run_lane`` over N lanes in parallel; arrays carry a leading lane axis.
-
-    X (N, 36), C (N, N_CTRL), IC (N, N_ICTRL) int64, P (N, N_PARAMS), IP (N, N_IPARAMS) int64,
-    comp (N, n, 2), ext (N, n, 8),
-    rec (N, n, N_REC), work (N, *WORK_SHAPE), n_done and status (N,) int64 outputs.
-    Lanes with a non-zero status on entry are skipped (they stay terminated).
-    """
-    for i in prange(X.shape[0]):
-        if status[i] != L.ST_OK:
-            n_done[i] = 0
-            continue
-        nd, st = run_lane(X[i], C[i], IC[i], P[i], IP[i], comp[i], ext[i], rec[i], work[i])
-        n_done[i] = nd
-        status[i] = st
