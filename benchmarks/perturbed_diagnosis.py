@@ -13,7 +13,10 @@ Training-time evaluation seeds only (the leaderboard's 20000+ are never used her
    q compensation voltage, and their ratio;
 3. speed_resonant's whole action scaled by fixed factors (``--scales``; a diagnostic of what a
    larger loop gain does, not a policy of the leaderboard) on the perturbed drives (20 seeds),
-   Condition 1, 600 rpm / 30 N·m and Condition 2 (5 seeds).
+   Condition 1, 600 rpm / 30 N·m and Condition 2 (5 seeds);
+4. how much of the bearing z-force on the 40 drives sits at the electrical orders (what a
+   compensation voltage can reach) and how much is the rest, for no compensation,
+   speed_resonant and the agent: the floor under any policy of the perturbed group.
 """
 
 from __future__ import annotations
@@ -109,7 +112,37 @@ def main(argv: list[str] | None = None) -> int:
             div = sum(r["diverged"] for r in rows)
             cells.append(f"{np.mean(v):.3f}" + (f" ({div} diverged)" if div else ""))
         print(f"| {k:g} | " + " | ".join(cells) + " |")
+    runs["none"] = evaluator.run_entry(registry.NONE, pert, SEEDS, ENV_ID)
+    print("\n4. what a voltage can still reach: the bearing z-forces (shafts 1-3, mean over the "
+          f"{len(SEEDS)} drives) split into the lines at the electrical orders and the rest "
+          "(mesh and structural content), over whole mechanical periods of the metric window")
+    print("| policy | AC RMS [N] | at the electrical orders [N] | of them f_s [N] | rest [N] |"
+          "\n|---|---|---|---|---|")
+    for name in ("none", "sr", "agent"):
+        parts = np.array([order_split(rec, pert) for rec in runs[name].records])
+        tot, elec, f1 = (np.sqrt(parts[..., i]).mean() for i in range(3))
+        rest = np.sqrt(parts[..., 0] - parts[..., 1]).mean()
+        print(f"| {name} | {tot:.3f} | {elec:.3f} | {f1:.3f} | {rest:.3f} |")
     return 0
+
+
+def order_split(rec: np.ndarray, entry: suite.SuiteEntry) -> np.ndarray:
+    """Per bearing z channel (shafts 1-3): the AC power, the power at the electrical orders
+    (multiples of f_s) and at f_s alone, N^2, from the FFT over whole mechanical periods of
+    the entry's window (the electrical and the mesh lines then fall on bins)."""
+    lines = metrics.scenario_lines(entry.scenario)
+    f_m = lines["f_s"] / entry.scenario.params().motor.pole_pairs
+    t = rec[:, L.R_T]
+    sl = metrics.whole_period_window(t, f_m, t_start=entry.window.start,
+                                     t_end=entry.window.end)
+    x = rec[sl][:, [L.R_FB0 + 3 * j + 2 for j in range(3)]]
+    spec = np.fft.rfft(x - x.mean(axis=0), axis=0) / x.shape[0]
+    power = 2.0 * np.abs(spec) ** 2
+    f = np.fft.rfftfreq(x.shape[0], t[1] - t[0])
+    order = np.round(f / lines["f_s"])
+    on = (order >= 1) & (np.abs(f - order * lines["f_s"]) < 0.5 * (f[1] - f[0]))
+    return np.stack([power[1:].sum(axis=0), power[on].sum(axis=0),
+                     power[on & (order == 1)].sum(axis=0)], axis=-1)
 
 
 if __name__ == "__main__":
