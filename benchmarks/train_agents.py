@@ -49,8 +49,10 @@ AGENTS = {"ppo_torque_ripple": ("ieds_gym/TorqueRipple-v1", None),
           # before training, whatever seeds 1 and 2 give
           "ppo_torque_ripple_generalist": ("ieds_gym/TorqueRipple-v1",
                                            "generalist-residual_sr_long"),
+          # the bearing design by the rule of README "Generalists" on the retuned
+          # speed_resonant (2026-12-20): the reward normalised per drive, capped at 0.3
           "ppo_bearing_force_generalist": ("ieds_gym/BearingForce-v1",
-                                           "generalist-residual_sr_long")}
+                                           "generalist-residual_sr_long_cap03")}
 #: The Condition 1 check recorded in a generalist's policy.json ("check") and reproduced by
 #: tests/test_agents_generalist.py: one training-time evaluation seed.
 CHECK_SEEDS = [10_000]
