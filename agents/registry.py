@@ -44,7 +44,8 @@ def policies() -> list[PolicySpec]:
 
         out.append(PolicySpec(d.name, make, pol.interface_kwargs, kind="agent",
                               source=f"agents/models/{d.name}", spec=d.name,
-                              hash=sha256_path(d), trained_on=trained_on(pol.config)))
+                              hash=sha256_path(d), trained_on=trained_on(pol.config),
+                              uses=(res["base"],) if res else ()))
     return out
 
 

@@ -152,6 +152,25 @@ def test_cache_key_follows_policy_entry_and_seed(tmp_path):
     assert "tests" in policy_fingerprint(a)["code"]  # the source of the factory's package
 
 
+def test_cache_key_of_a_residual_agent_follows_its_base(tmp_path, monkeypatch):
+    # a residual agent's actions depend on its base's code, which its own factory does not
+    # hold: the spec names the base in `uses`, and the base's fingerprint joins the key
+    from ieds_gym.evaluation import cache as C
+    from ieds_gym.evaluation import registry
+
+    shipped = {s.name: s for s in registry.policies()}["ppo_torque_ripple_generalist"]
+    assert shipped.uses == ("speed_resonant",)
+    fp = policy_fingerprint(shipped)
+    assert "baselines" in fp["uses"]["speed_resonant"]["code"]
+    env = "ieds_gym/TorqueRipple-v1"
+    agent = PolicySpec("agent", lambda: Feedback(0.5), kind="agent", uses=("base",))
+    bases = {"base": PolicySpec("base", lambda: Feedback(0.5), source="v1")}
+    monkeypatch.setattr(C, "get_policy", lambda name: bases[name])
+    k = ResultsCache(tmp_path).key(agent, TINY, 3, env)
+    bases["base"] = PolicySpec("base", lambda: Feedback(0.5), source="v2")
+    assert ResultsCache(tmp_path).key(agent, TINY, 3, env) != k
+
+
 def test_corrupted_cache_file_is_recomputed(tmp_path):
     cache = ResultsCache(tmp_path)
     spec = PolicySpec("none", ZeroPolicy)

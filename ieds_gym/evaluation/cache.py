@@ -8,8 +8,9 @@ bit for bit (JSON keeps every float exactly), so the re-run writes byte-identica
 The key of a row is the SHA-256 of
 
 * the **policy**: its name, kind, source and env arguments, the files its factory points at
-  (a model directory or file named by ``source`` or held by the factory), and the source code
-  of the packages its factory comes from (e.g. a user's module, ``baselines``, ``agents``);
+  (a model directory or file named by ``source`` or held by the factory), the source code
+  of the packages its factory comes from (e.g. a user's module, ``baselines``, ``agents``),
+  and the same of every registered policy it ``uses`` (a residual agent's base);
 * the **suite version** and the entry's full definition (scenario, randomisation, windows);
 * the **seed**, the **env id**, the **package version** and a digest of the ``ieds_gym``
   source, so editing the simulator in a checkout invalidates old rows without a version bump.
@@ -35,6 +36,7 @@ import numpy as np
 from .. import __version__
 from .._io import atomic_open, write_json
 from .evaluator import PolicyError, PolicySpec
+from .registry import get_policy
 from .suite import SUITE_VERSION, SuiteEntry
 
 __all__ = ["CACHE_FORMAT", "ResultsCache", "code_digest", "policy_fingerprint", "run_cell"]
@@ -119,10 +121,13 @@ def policy_fingerprint(spec: PolicySpec) -> dict[str, Any]:
             add_code(obj)
     if spec.source:
         add_path(Path(spec.source))
-    return {"name": spec.name, "kind": spec.kind, "source": spec.source,
-            "env_kwargs": json.loads(json.dumps(spec.env_kwargs, sort_keys=True, default=str)),
-            "values": values, "files": dict(sorted(files.items())),
-            "code": {p: code_digest(p) for p in sorted(packages)}}
+    out = {"name": spec.name, "kind": spec.kind, "source": spec.source,
+           "env_kwargs": json.loads(json.dumps(spec.env_kwargs, sort_keys=True, default=str)),
+           "values": values, "files": dict(sorted(files.items())),
+           "code": {p: code_digest(p) for p in sorted(packages)}}
+    if spec.uses:  # e.g. a residual agent's base: its code decides the actions too
+        out["uses"] = {n: policy_fingerprint(get_policy(n)) for n in spec.uses}
+    return out
 
 
 def _safe(name: str) -> str:

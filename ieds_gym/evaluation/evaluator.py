@@ -59,6 +59,9 @@ class PolicySpec:
             model path; :mod:`ieds_gym.evaluation.specs`); default: ``source``.
         hash: SHA-256 of the file that defines the policy, or of its weights.
         trained_on: for a trained policy, what it was trained on (env id, scenario).
+        uses: names of registered policies that run inside this one (a residual agent's
+            base); their fingerprints are part of its cache key, so a change to the base's
+            code re-evaluates it.
     """
 
     name: str
@@ -69,6 +72,7 @@ class PolicySpec:
     spec: str = ""
     hash: str = ""
     trained_on: str = ""
+    uses: tuple[str, ...] = ()
 
 
 def run_entry(spec: PolicySpec, entry: SuiteEntry, seeds: Sequence[int],
