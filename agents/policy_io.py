@@ -30,6 +30,8 @@ model's owner, which writes the directory format above.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import math
 from collections.abc import Mapping
@@ -274,6 +276,13 @@ class AgentPolicy:
         return bool(r and r.get("observe_base", False))
 
     @property
+    def residual_base_config_sha256(self) -> str | None:
+        """The digest of the base's configuration at training (:func:`base_config_sha256`);
+        None for a plain agent or an export that predates it."""
+        r = self.config.get("residual")
+        return None if not r else r.get("base_config_sha256")
+
+    @property
     def residual_action(self) -> str | None:
         """The residual agent's action, one of :data:`RESIDUAL_ACTIONS` (``[residual] action``;
         :class:`agents.wrappers.ResidualPolicy` reads it); None for a plain agent."""
@@ -417,18 +426,42 @@ def _validate_config(cfg: dict[str, Any], source: str) -> None:
          "residual.observe_base must be true or false")
     need(res is None or res.get("action", "dq") in RESIDUAL_ACTIONS,
          f"residual.action must be one of {list(RESIDUAL_ACTIONS)}")
+    digest = None if res is None else res.get("base_config_sha256")
+    need(digest is None or (isinstance(digest, str) and len(digest) == 64
+                            and all(c in "0123456789abcdef" for c in digest)),
+         "residual.base_config_sha256 must be 64 lowercase hex digits")
 
 
-def residual_export(residual: Mapping[str, Any]) -> dict[str, Any]:
+def residual_export(residual: Mapping[str, Any], base: Any = None) -> dict[str, Any]:
     """What an exported policy records of its ``[residual]`` section: the base and the gain,
-    and ``observe_base`` / ``action`` when not their defaults (absent, they read False and
-    "dq": older exports read the same)."""
+    ``observe_base`` / ``action`` when not their defaults (absent, they read False and "dq":
+    older exports read the same), and with ``base`` given the digest of its configuration
+    (:func:`base_config_sha256`, when it has one) so that a later change of the base's gains is
+    noticed (:class:`agents.wrappers.ResidualPolicy` warns)."""
     out = {"base": residual["base"], "gain": residual["gain"]}
     if residual.get("observe_base"):
         out["observe_base"] = True
     if residual.get("action", "dq") != "dq":
         out["action"] = residual["action"]
+    digest = base_config_sha256(base) if base is not None else None
+    if digest is not None:
+        out["base_config_sha256"] = digest
     return out
+
+
+def base_config_sha256(base: Any) -> str | None:
+    """SHA-256 of a base policy's configuration: its ``config`` and ``params`` attributes
+    where they are dataclasses (a baseline's gains and the drive they are designed for), as
+    sorted JSON; None for a base without a dataclass ``config``."""
+    config = getattr(base, "config", None)
+    if not dataclasses.is_dataclass(config) or isinstance(config, type):
+        return None
+    parts: dict[str, Any] = {"config": dataclasses.asdict(config)}
+    params = getattr(base, "params", None)
+    if dataclasses.is_dataclass(params) and not isinstance(params, type):
+        parts["params"] = dataclasses.asdict(params)
+    text = json.dumps(parts, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def load_policy(path: str | Path, *, trust_pickle: bool = False) -> AgentPolicy | SB3ZipPolicy:

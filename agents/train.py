@@ -658,7 +658,8 @@ def _run(cfg: AgentConfig, out: Path, manifest: dict[str, Any], checkpoints: Pat
         _write_json(out / MANIFEST, manifest)
     done = int(model.num_timesteps)
 
-    residual = (residual_export(cfg.residual) if cfg.residual["enabled"] else None)
+    residual = (residual_export(cfg.residual, base_policy) if cfg.residual["enabled"]
+                else None)
     training_info = {"command": manifest["command"],
                      "config_source": _repo_relative(cfg.source), "config_sha256": cfg.sha256,
                      "config_version": cfg.config_version, "seed": seed, "n_envs": n,

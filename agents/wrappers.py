@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 from typing import Any, Protocol
 
 import gymnasium as gym
@@ -67,7 +68,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from ieds_gym import tasks as T
 
-from .policy_io import RESIDUAL_ACTIONS, RESIDUAL_HARMONIC_ORDERS
+from .policy_io import RESIDUAL_ACTIONS, RESIDUAL_HARMONIC_ORDERS, base_config_sha256
 
 __all__ = ["DEFAULT_RESIDUAL_GAIN", "RESIDUAL_ACTIONS", "RESIDUAL_HARMONIC_ORDERS",
            "PredictPolicy", "RelativeRewardVecEnvWrapper", "ResidualActionWrapper",
@@ -480,6 +481,14 @@ class ResidualPolicy:
             observe_base = bool(getattr(agent, "residual_observe_base", False))
         self.observe_base = bool(observe_base)
         self.action = _check_action(action or getattr(agent, "residual_action", None) or "dq")
+        trained = getattr(agent, "residual_base_config_sha256", None)
+        now = base_config_sha256(base)
+        if trained is not None and now is not None and now != trained:
+            warnings.warn(
+                f"the base policy {getattr(base, 'name', type(base).__name__)!r} is not "
+                f"configured as when this agent was trained (configuration sha256 "
+                f"{trained[:12]} then, {now[:12]} now): its actions, and its results, will "
+                "differ from the training-time evaluation", UserWarning, stacklevel=2)
 
     @property
     def name(self) -> str:

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from agents.config import CONFIG_DIR, ConfigError, load_config, parse_config
-from agents.policy_io import load_policy
+from agents.policy_io import base_config_sha256, load_policy
 from agents.registry import MODELS, policies
-from agents.train import train
+from agents.train import residual_base, train
 from agents.wrappers import ResidualPolicy
 from ieds_gym.envs.rollout import rollout
 from ieds_gym.evaluation import evaluator, registry, suite
@@ -80,6 +80,8 @@ def test_smoke_training_of_each_design_exports_a_policy_that_runs(path, tmp_path
     assert pol.interface_kwargs.get("action_mode") == cfg.env.get("action_mode", "dq")
     if "observation" in cfg.env:
         assert pol.interface_kwargs["observation"] == cfg.env["observation"]
+    if cfg.residual["enabled"]:  # the base's gains at training, to notice a later retuning
+        assert pol.residual_base_config_sha256 == base_config_sha256(residual_base(cfg))
     # through the one rollout, as the leaderboard runs it (a residual agent with its base)
     kw = {"reward_mode": "torque_ripple" if "Torque" in cfg.env_id else "bearing_force",
           "scenario": "condition1", "episode_duration": cfg.env["episode_duration"],

@@ -589,6 +589,43 @@ def test_residual_options_survive_export_and_load(tmp_path):
         load_policy(out)
 
 
+def test_residual_export_records_its_base_configuration_and_a_changed_base_warns(tmp_path):
+    # the export names the base and the digest of its gains; wrapping the agent around a base
+    # configured otherwise (e.g. after a retuning) warns, around the same one it does not
+    import warnings
+
+    from agents.policy_io import base_config_sha256, residual_export
+    from baselines.gains import apply_overrides, get_config
+    from baselines.policies import HCCPolicy, make_policy
+
+    base = make_policy("speed_resonant")
+    retuned = HCCPolicy(apply_overrides(get_config("speed_resonant"), {"speed.loop_gain": 8.0}))
+    assert base_config_sha256(base) == base_config_sha256(make_policy("speed_resonant"))
+    assert base_config_sha256(retuned) != base_config_sha256(base)
+    assert base_config_sha256(CountingBase()) is None  # no configuration to digest
+    res = residual_export({"base": "speed_resonant", "gain": 0.1}, base)
+    assert res == {"base": "speed_resonant", "gain": 0.1,
+                   "base_config_sha256": base_config_sha256(base)}
+    venv = make_sb3_vec_env(IDS[0], num_envs=2, episode_duration=0.002)
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs=dict(net_arch=[8]))
+    out = export_policy(model, tmp_path / "p", env_id=IDS[0],
+                        env_kwargs={"episode_duration": 0.002}, residual=res)
+    pol = load_policy(out)
+    assert pol.residual_base_config_sha256 == base_config_sha256(base)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ResidualPolicy(pol, make_policy("speed_resonant"))
+        ResidualPolicy(pol, CountingBase())  # a base without a configuration: nothing to check
+    with pytest.warns(UserWarning, match="not configured as when this agent was trained"):
+        ResidualPolicy(pol, retuned)
+    cfg = json.loads((out / "policy.json").read_text())
+    cfg["residual"]["base_config_sha256"] = "not a digest"
+    (out / "policy.json").write_text(json.dumps(cfg))
+    with pytest.raises(PolicyLoadError, match="base_config_sha256 must be 64"):
+        load_policy(out)
+
+
 def test_gsde_policy_exports_its_mean_network_and_a_per_action_std(tmp_path):
     venv = make_sb3_vec_env(IDS[0], num_envs=2, full_info=False, episode_duration=0.002)
     model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0, device="cpu",
