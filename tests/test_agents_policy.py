@@ -582,9 +582,7 @@ def test_residual_options_survive_export_and_load(tmp_path):
     assert wrapped.observe_base and wrapped.action == "harmonic"
     a, _ = wrapped.predict(_observations(6))
     assert a.shape == (6, 2) and np.all(np.abs(a) <= 1)
-    cfg = json.loads((out / "policy.json").read_text())
-    cfg["residual"]["action"] = "fourier"
-    (out / "policy.json").write_text(json.dumps(cfg))
+    _edit_json(out, lambda c: c["residual"].update(action="fourier"))
     with pytest.raises(PolicyLoadError, match="residual.action must be"):
         load_policy(out)
 
@@ -619,9 +617,7 @@ def test_residual_export_records_its_base_configuration_and_a_changed_base_warns
         ResidualPolicy(pol, CountingBase())  # a base without a configuration: nothing to check
     with pytest.warns(UserWarning, match="not configured as when this agent was trained"):
         ResidualPolicy(pol, retuned)
-    cfg = json.loads((out / "policy.json").read_text())
-    cfg["residual"]["base_config_sha256"] = "not a digest"
-    (out / "policy.json").write_text(json.dumps(cfg))
+    _edit_json(out, lambda c: c["residual"].update(base_config_sha256="not a digest"))
     with pytest.raises(PolicyLoadError, match="base_config_sha256 must be 64"):
         load_policy(out)
 
