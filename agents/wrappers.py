@@ -168,6 +168,13 @@ def residual_action_names(action: str) -> tuple[str, ...]:
                  for axis in (0, 1) for j in keep for trig in (0, 1))
 
 
+#: Per harmonic residual action, where its elements sit in ``tasks.HARMONIC_ACTION_NAMES``
+#: (computed once: :func:`residual_voltage` runs every control period).
+_HARMONIC_INDEX: dict[str, np.ndarray] = {
+    a: np.array([T.HARMONIC_ACTION_NAMES.index(n) for n in residual_action_names(a)])
+    for a in RESIDUAL_HARMONIC_ORDERS}
+
+
 def _agent_action_space(action: str, env_space: spaces.Box) -> spaces.Box:
     if action == "dq":
         return env_space
@@ -189,10 +196,10 @@ def residual_voltage(action: str, agent_action: np.ndarray, obs: np.ndarray,
         return a
     if action == "scale":
         return np.clip(a, -1.0, 1.0) * np.asarray(base_action, np.float64)
-    names = residual_action_names(action)
-    if len(names) != T.N_HARMONIC_ACTION:  # the orders left out are zero
+    index = _HARMONIC_INDEX[_check_action(action)]
+    if index.size != T.N_HARMONIC_ACTION:  # the orders left out are zero
         full = np.zeros((*a.shape[:-1], T.N_HARMONIC_ACTION))
-        full[..., [T.HARMONIC_ACTION_NAMES.index(n) for n in names]] = a
+        full[..., index] = a
         a = full
     o = np.asarray(obs, np.float64)
     theta = np.arctan2(o[..., T.O_SIN1], o[..., T.O_COS1])
@@ -482,8 +489,8 @@ class ResidualPolicy:
         self.observe_base = bool(observe_base)
         self.action = _check_action(action or getattr(agent, "residual_action", None) or "dq")
         trained = getattr(agent, "residual_base_config_sha256", None)
-        now = base_config_sha256(base)
-        if trained is not None and now is not None and now != trained:
+        now = None if trained is None else base_config_sha256(base)
+        if now is not None and now != trained:
             warnings.warn(
                 f"the base policy {getattr(base, 'name', type(base).__name__)!r} is not "
                 f"configured as when this agent was trained (configuration sha256 "
