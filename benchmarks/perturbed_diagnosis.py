@@ -128,21 +128,24 @@ def main(argv: list[str] | None = None) -> int:
 
 def order_split(rec: np.ndarray, entry: suite.SuiteEntry) -> np.ndarray:
     """Per bearing z channel (shafts 1-3): the AC power, the power at the electrical orders
-    (multiples of f_s) and at f_s alone, N^2, from the FFT over whole mechanical periods of
-    the entry's window (the electrical and the mesh lines then fall on bins)."""
+    (multiples of f_s) and at f_s alone, N^2, from :func:`metrics.spectrum` (rectangular)
+    over whole mechanical periods of the entry's window (the electrical and the mesh lines
+    then fall on bins)."""
     lines = metrics.scenario_lines(entry.scenario)
     f_m = lines["f_s"] / entry.scenario.params().motor.pole_pairs
     t = rec[:, L.R_T]
     sl = metrics.whole_period_window(t, f_m, t_start=entry.window.start,
                                      t_end=entry.window.end)
-    x = rec[sl][:, [L.R_FB0 + 3 * j + 2 for j in range(3)]]
-    spec = np.fft.rfft(x - x.mean(axis=0), axis=0) / x.shape[0]
-    power = 2.0 * np.abs(spec) ** 2
-    f = np.fft.rfftfreq(x.shape[0], t[1] - t[0])
-    order = np.round(f / lines["f_s"])
-    on = (order >= 1) & (np.abs(f - order * lines["f_s"]) < 0.5 * (f[1] - f[0]))
-    return np.stack([power[1:].sum(axis=0), power[on].sum(axis=0),
-                     power[on & (order == 1)].sum(axis=0)], axis=-1)
+    out = []
+    for j in range(3):
+        f, amp = metrics.spectrum(t[sl], rec[sl, L.R_FB0 + 3 * j + 2], window="rect")
+        power = amp ** 2 / 2.0  # a line of peak amplitude A carries A^2 / 2
+        if t[sl].size % 2 == 0:
+            power[-1] *= 2.0  # the Nyquist bin's amplitude is its whole cosine
+        order = np.round(f / lines["f_s"])
+        on = (order >= 1) & (np.abs(f - order * lines["f_s"]) < 0.5 * (f[1] - f[0]))
+        out.append([power[1:].sum(), power[on].sum(), power[on & (order == 1)].sum()])
+    return np.array(out)
 
 
 if __name__ == "__main__":
