@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec
+from ieds_gym.evaluation.evaluator import PolicySpec
 from ieds_gym.evaluation.registry import get_policy
 from ieds_gym.evaluation.specs import sha256_path
 
@@ -27,26 +27,37 @@ def _base(name: str) -> Any:
     return get_policy(name).make()
 
 
-def policies() -> list[PolicySpec]:
-    """One spec per agent shipped under ``agents/models`` (safe format, no pickle)."""
+def exported_policy(path: Path, *, trust_pickle: bool = False) -> Any:
+    """An exported agent as the leaderboard runs it: a residual agent wrapped around a fresh
+    base from the registry (the base its ``policy.json`` names, with the recorded gain), any
+    other as loaded. The one place that combines an export with its base."""
     from .wrappers import ResidualPolicy
 
-    out = []
-    for d in sorted(p.parent for p in MODELS.glob("*/policy.json")):
-        pol = load_policy(d)
-        res = pol.config.get("residual")
+    agent = load_policy(path, trust_pickle=trust_pickle)
+    res = (getattr(agent, "config", None) or {}).get("residual")
+    return ResidualPolicy(agent, _base(res["base"]), res["gain"]) if res else agent
 
-        def make(d: Path = d, res: dict[str, Any] | None = res) -> Any:
-            agent = load_policy(d)
-            if res:
-                return ResidualPolicy(agent, _base(res["base"]), res["gain"])
-            return agent
 
-        out.append(PolicySpec(d.name, make, pol.interface_kwargs, kind="agent",
-                              source=f"agents/models/{d.name}", spec=d.name,
-                              hash=sha256_path(d), trained_on=trained_on(pol.config),
-                              uses=(res["base"],) if res else ()))
-    return out
+def export_spec(path: Path, name: str, *, kind: str = "agent", source: str = "",
+                spec: str = "", hash: str = "", trust_pickle: bool = False) -> PolicySpec:
+    """The PolicySpec of an exported agent: :func:`exported_policy` as its factory, the
+    export's interface settings, what it was trained on, and (residual agents) its base in
+    ``uses`` so that the results cache follows the base's code."""
+    pol = load_policy(path, trust_pickle=trust_pickle)
+    config = getattr(pol, "config", None) or {}
+    res = config.get("residual")
+    return PolicySpec(name, lambda: exported_policy(path, trust_pickle=trust_pickle),
+                      dict(getattr(pol, "interface_kwargs", None) or {}), kind=kind,
+                      source=source or str(path), spec=spec, hash=hash,
+                      trained_on=trained_on(config) if config else "",
+                      uses=(res["base"],) if res else ())
+
+
+def policies() -> list[PolicySpec]:
+    """One spec per agent shipped under ``agents/models`` (safe format, no pickle)."""
+    return [export_spec(d, d.name, source=f"agents/models/{d.name}", spec=d.name,
+                        hash=sha256_path(d))
+            for d in sorted(p.parent for p in MODELS.glob("*/policy.json"))]
 
 
 def trained_on(config: dict[str, Any]) -> str:
@@ -62,18 +73,9 @@ def trained_on(config: dict[str, Any]) -> str:
 
 def load_model(path: Path, *, trust_pickle: bool = False) -> PolicySpec:
     """A user's saved model (a shipped-format directory, or with ``trust_pickle`` an SB3
-    archive) as a PolicySpec.
-
-    Raises:
-        PolicyError: a residual agent (evaluate it through the registry or wrap it).
-    """
-    pol = load_policy(path, trust_pickle=trust_pickle)
-    kw = getattr(pol, "interface_kwargs", None)
-    if getattr(pol, "config", {}).get("residual"):
-        raise PolicyError(f"--policy {str(path)!r} is a residual agent: evaluate it through "
-                          "the registry (agents/models) or wrap it with "
-                          "agents.wrappers.ResidualPolicy in a module:object")
-    return PolicySpec(path.name, lambda: pol, dict(kw or {}), kind="user", source=str(path))
+    archive) as a PolicySpec of kind ``"user"``; a residual agent runs with its base from
+    the registry, as the shipped ones do (:func:`exported_policy`)."""
+    return export_spec(path, path.name, kind="user", trust_pickle=trust_pickle)
 
 
 def train_command(argv: list[str]) -> int:
@@ -106,5 +108,5 @@ def tune_command(argv: list[str]) -> int:
     return main(argv, make_base=_base)
 
 
-__all__ = ["MODELS", "load_model", "policies", "train_command", "trained_on",
-           "tune_command"]
+__all__ = ["MODELS", "export_spec", "exported_policy", "load_model", "policies",
+           "train_command", "trained_on", "tune_command"]

@@ -35,8 +35,8 @@ import agent_eval as E  # noqa: E402
 
 from agents.config import config_path, load_config  # noqa: E402
 from agents.policy_io import load_policy  # noqa: E402
+from agents.registry import exported_policy  # noqa: E402
 from agents.train import add_train_arguments, run_train  # noqa: E402
-from agents.wrappers import ResidualPolicy  # noqa: E402
 
 MODELS = ROOT / "agents" / "models"
 #: name -> (env id, config variant or None)
@@ -88,12 +88,7 @@ def _fmt_bz(v: list[float]) -> str:
 
 def as_policy(path: Path):
     """The loaded agent, combined with its base policy when it is a residual agent."""
-    from baselines.policies import make_policy
-
-    pol = load_policy(path)
-    base = pol.config.get("residual")
-    return (ResidualPolicy(pol, make_policy(base["base"]), pol.residual_gain) if base else pol,
-            pol)
+    return exported_policy(path), load_policy(path)
 
 
 def measure(path: Path, zero: dict, base: dict) -> dict:

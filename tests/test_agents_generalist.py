@@ -14,11 +14,10 @@ import pytest
 
 from agents.config import CONFIG_DIR, ConfigError, load_config, parse_config
 from agents.policy_io import base_config_sha256, load_policy
-from agents.registry import MODELS, policies
+from agents.registry import MODELS, exported_policy, policies
 from agents.train import residual_base, train
-from agents.wrappers import ResidualPolicy
 from ieds_gym.envs.rollout import rollout
-from ieds_gym.evaluation import evaluator, registry, suite
+from ieds_gym.evaluation import evaluator, suite
 from ieds_gym.evaluation.report import trained_on_label
 from ieds_gym.tasks.scenarios import Randomization
 
@@ -41,14 +40,6 @@ def _tiny(raw: dict) -> dict:
     raw["train"].update({"n_envs": 2, "total_timesteps": 32, "eval_freq": 16,
                          "checkpoint_freq": 0})
     return raw
-
-
-def _policy(policy_dir) -> object:
-    pol = load_policy(policy_dir)
-    res = pol.config.get("residual")
-    if res:
-        return ResidualPolicy(pol, registry.get_policy(res["base"]).make(), res["gain"])
-    return pol
 
 
 def test_there_are_generalist_configs():
@@ -86,7 +77,7 @@ def test_smoke_training_of_each_design_exports_a_policy_that_runs(path, tmp_path
     kw = {"reward_mode": "torque_ripple" if "Torque" in cfg.env_id else "bearing_force",
           "scenario": "condition1", "episode_duration": cfg.env["episode_duration"],
           **pol.interface_kwargs}
-    run = rollout(_policy(res.policy_dir), kw, [10_000, 10_001])
+    run = rollout(exported_policy(res.policy_dir), kw, [10_000, 10_001])
     assert not run.diverged.any()
     assert all(len(r) and np.all(np.isfinite(r)) for r in run.records)
 

@@ -265,6 +265,31 @@ def test_registry_spec_records_name_spec_hash_kind(user_dir):
     assert "ieds_gym/TorqueRipple-v1" in shipped["ppo_torque_ripple"].trained_on
 
 
+def test_a_residual_export_given_as_a_path_runs_with_its_base_as_the_shipped_one():
+    """``--user-policy DIR`` of a residual agent's export: wrapped with the base its
+    policy.json names, the base in ``uses`` (cache key), the same actions as the registry's."""
+    import numpy as np
+
+    from agents.wrappers import ResidualPolicy
+    from ieds_gym.envs.rollout import rollout
+    from ieds_gym.evaluation import registry
+
+    d = ROOT / "agents" / "models" / "ppo_torque_ripple_generalist"
+    spec = registry.user_policy(f"mine={d}")
+    shipped = registry.get_policy("ppo_torque_ripple_generalist")
+    assert (spec.name, spec.kind, spec.spec) == ("mine", "user", str(d))
+    assert spec.uses == shipped.uses == ("speed_resonant",)
+    assert spec.env_kwargs == shipped.env_kwargs and spec.hash == shipped.hash
+    assert spec.trained_on == shipped.trained_on and "random" in spec.trained_on
+    mine, ref = spec.make(), shipped.make()
+    assert isinstance(mine, ResidualPolicy) and mine.base.config == ref.base.config
+    assert mine.residual_gain == ref.residual_gain
+    kw = {"scenario": "sensor_offset", "episode_duration": 0.05, **spec.env_kwargs}
+    a, b = rollout(mine, kw, [10_000]), rollout(ref, kw, [10_000])
+    np.testing.assert_array_equal(a.records[0], b.records[0])
+    assert not np.array_equal(a.records[0], rollout(ref.base, kw, [10_000]).records[0])
+
+
 # ------------------------------------------------------- evaluate, as the README types it --
 def test_evaluate_a_user_module_beside_the_references(user_folder):
     r = sh(EVALUATE_MINE, user_folder)
