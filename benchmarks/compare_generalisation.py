@@ -17,9 +17,10 @@ over the training seeds with a 95 % Student-t interval over them (with 3 seeds a
 interval would understate the spread). For the bearing-force id
 the bearing z-force AC RMS (mean of shafts 1-3) per group replaces the torque columns.
 
-Usage (one job at a time on the 2-core machine; runs and evaluations are reused when their
-outputs exist, so an interrupted comparison continues; an evaluation is redone when the code of
-``ieds_gym``, ``baselines`` or ``agents`` changed, since a residual agent's base is code)::
+Usage (one job at a time on the 2-core machine; finished runs are reused, and evaluations go
+through the leaderboard's results cache (``ieds_gym.evaluation.cache``, ``OUT/<env>/cache``),
+so an interrupted comparison continues; a row is redone when the policy's files or code, its
+base's code or the simulator's code changed)::
 
     python benchmarks/compare_generalisation.py                     # all designs, 3 seeds
     python benchmarks/compare_generalisation.py --designs plain residual_sr --timesteps 500000
@@ -50,11 +51,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from agents.config import CONFIG_DIR, load_config  # noqa: E402
-from agents.policy_io import load_policy  # noqa: E402
+from agents.registry import export_spec  # noqa: E402
 from agents.train import residual_base, train  # noqa: E402
-from agents.wrappers import ResidualPolicy  # noqa: E402
 from ieds_gym.evaluation import evaluator, registry, report, suite  # noqa: E402
-from ieds_gym.evaluation.cache import code_digest  # noqa: E402
+from ieds_gym.evaluation.cache import ResultsCache  # noqa: E402
 from ieds_gym.evaluation.stats import iqm  # noqa: E402
 
 DESIGNS = ("plain", "features", "incremental", "residual_sr", "residual_sr_features",
@@ -99,37 +99,17 @@ def check_eval_seeds(seeds: list[int]) -> None:
 
 def make_spec(policy_dir: Path, name: str) -> evaluator.PolicySpec:
     """The exported agent as the leaderboard runs it (a residual agent with its base)."""
-    pol = load_policy(policy_dir)
-    res = pol.config.get("residual")
-
-    def make() -> Any:
-        agent = load_policy(policy_dir)
-        if res:
-            return ResidualPolicy(agent, registry.get_policy(res["base"]).make(), res["gain"])
-        return agent
-
-    return evaluator.PolicySpec(name, make, pol.interface_kwargs, kind="agent")
+    return export_spec(policy_dir, name)
 
 
-def evaluate(spec: evaluator.PolicySpec, entries: list[suite.SuiteEntry],
+def evaluate(cache: ResultsCache, spec: evaluator.PolicySpec, entries: list[suite.SuiteEntry],
              seeds: Sequence[int] | Mapping[str, Sequence[int]],
              env_id: str) -> dict[str, list[dict[str, Any]]]:
-    """Per entry, the rows of ``spec`` on the seeds (one list for all, or one per entry)."""
-    return {e.name: evaluator.evaluate_entry(
-        spec, e, list(seeds[e.name] if isinstance(seeds, Mapping) else seeds), env_id)
-        for e in entries}
-
-
-def cached(path: Path, key: dict[str, Any], compute: Any) -> Any:
-    """``compute()``, stored in ``path`` with ``key``; reused while the key matches."""
-    if path.is_file():
-        doc = json.loads(path.read_text())
-        if doc.get("key") == key:
-            return doc["rows"]
-    rows = compute()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"key": key, "rows": rows}, indent=1))
-    return rows
+    """Per entry, the rows of ``spec`` on the seeds (one list for all, or one per entry),
+    through the leaderboard's results cache (one file per policy, entry and seed)."""
+    return {e.name: cache.rows(evaluator.evaluate_entry, spec, e,
+                               list(seeds[e.name] if isinstance(seeds, Mapping) else seeds),
+                               env_id) for e in entries}
 
 
 def run_metrics(rows: dict[str, dict[str, list[dict[str, Any]]]], name: str,
@@ -213,27 +193,20 @@ def main(argv: list[str] | None = None) -> int:
     entries = suite.default_suite(quick=args.quick)
     out = Path(args.out) / args.env.split("/", 1)[1]
     refs = [registry.NONE] + [registry.get_policy(n) for n in REFERENCES]
-    # the code of the simulator, the baselines (every residual's base; imported by the
-    # registry above) and the agents: an edited gain or kernel re-evaluates instead of
-    # reusing a stale row
-    code = {p: code_digest(p) for p in ("ieds_gym", "baselines", "agents")}
-    ekey = {"seeds": args.eval_seeds, "entries": [e.name for e in entries],
-            "suite": suite.SUITE_VERSION, "code": code}
+    # a row is keyed on the policy's code, files and base and on the simulator's code
+    # (ieds_gym.evaluation.cache): an edited gain or kernel re-evaluates, a finished row is reused
+    cache = ResultsCache(out / "cache")
     t0 = time.perf_counter()
     rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in entries}
     more = [e for e in suite.default_suite() if e.name in MORE_SEEDS] if args.more_seeds else []
-    mkey = {"seeds": {k: list(v) for k, v in MORE_SEEDS.items()}, "suite": suite.SUITE_VERSION,
-            "code": code}
     more_rows: dict[str, dict[str, list[dict[str, Any]]]] = {e.name: {} for e in more}
 
     for spec in refs:
-        got = cached(out / "references" / f"{spec.name}.json", ekey,
-                     lambda spec=spec: evaluate(spec, entries, args.eval_seeds, args.env))
+        got = evaluate(cache, spec, entries, args.eval_seeds, args.env)
         for e in entries:
             rows[e.name][spec.name] = got[e.name]
         if more:
-            got = cached(out / "references" / f"{spec.name}_more_seeds.json", mkey,
-                         lambda spec=spec: evaluate(spec, more, MORE_SEEDS, args.env))
+            got = evaluate(cache, spec, more, MORE_SEEDS, args.env)
             for e in more:
                 more_rows[e.name][spec.name] = got[e.name]
     print(f"references evaluated ({time.perf_counter() - t0:.0f} s)", flush=True)
@@ -266,19 +239,12 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name}: trained {steps} steps in {time.perf_counter() - t1:.0f} s",
                       flush=True)
             walls[name] = float(json.loads(man.read_text())["wall_time_s"])
-            pj = json.loads((run / "policy" / "policy.json").read_text())
-            got = cached(run / "eval_generalisation.json",
-                         {**ekey, "weights": pj["weights"]["sha256"]},
-                         lambda run=run, name=name: evaluate(make_spec(run / "policy", name),
-                                                             entries, args.eval_seeds,
-                                                             args.env))
+            spec = make_spec(run / "policy", name)
+            got = evaluate(cache, spec, entries, args.eval_seeds, args.env)
             for e in entries:
                 rows[e.name][name] = got[e.name]
             if more:
-                got = cached(run / "eval_more_seeds.json",
-                             {**mkey, "weights": pj["weights"]["sha256"]},
-                             lambda run=run, name=name: evaluate(
-                                 make_spec(run / "policy", name), more, MORE_SEEDS, args.env))
+                got = evaluate(cache, spec, more, MORE_SEEDS, args.env)
                 for e in more:
                     more_rows[e.name][name] = got[e.name]
             runs.setdefault(design, []).append(name)
