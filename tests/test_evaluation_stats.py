@@ -61,3 +61,49 @@ def test_iqm_ci_is_a_stratified_bootstrap():
                                            pytest.approx(4 / 3))
     with pytest.raises(ValueError, match="empty"):
         iqm_ci([[], []])
+
+
+def test_probability_of_improvement_pairs_the_seeds_and_weighs_entries_equally():
+    from ieds_gym.evaluation.stats import iqm_ci, probability_of_improvement
+
+    # X wins every seed of the first entry and loses every seed of the second (of 3 and 7
+    # seeds): each entry weighs the same, so P = 0.5 however many seeds each holds
+    x = [[2.0, 3.0, 4.0], [0.0] * 7]
+    y = [[1.0, 2.0, 3.0], [1.0] * 7]
+    assert probability_of_improvement(x, y) == (0.5, 0.5, 0.5)
+    # ties count one half; NaN drops its pair; a diverged run (-inf) loses and ties with itself
+    assert probability_of_improvement([[1.0, 2.0]], [[1.0, 1.0]])[0] == 0.75
+    assert probability_of_improvement([[np.nan, 2.0]], [[5.0, 1.0]])[0] == 1.0
+    assert probability_of_improvement([[-np.inf, -np.inf]], [[0.0, -np.inf]])[0] == 0.25
+    # pairing: a 1 % gain on every drive of a widely spread group is certain, although the
+    # two groups' IQM intervals overlap almost entirely
+    rng = np.random.default_rng(5)
+    drives = [rng.uniform(1.0, 3.0, 10) for _ in range(3)]
+    better = [-0.99 * d for d in drives]
+    p, lo, hi = probability_of_improvement(better, [-d for d in drives])
+    assert (p, lo, hi) == (1.0, 1.0, 1.0)
+    a, b = iqm_ci([-v for v in better]), iqm_ci(drives)
+    assert a[2] > b[1]  # the unpaired intervals overlap
+    # one stratum of 40 seeds, 30 wins: the bootstrap interval of a share is about
+    # p +- 1.96 sqrt(p (1 - p) / n), and reproducible
+    w = np.r_[np.ones(30), -np.ones(10)]
+    p, lo, hi = probability_of_improvement([w], [np.zeros(40)])
+    half = 1.96 * np.sqrt(0.75 * 0.25 / 40)
+    assert p == 0.75 and lo == pytest.approx(p - half, abs=0.03)
+    assert hi == pytest.approx(p + half, abs=0.03)
+    assert probability_of_improvement([w], [np.zeros(40)]) == (p, lo, hi)
+
+
+def test_probability_of_improvement_errors_name_the_problem():
+    from ieds_gym.evaluation.stats import probability_of_improvement
+
+    with pytest.raises(ValueError, match="x_groups has 2 strata, y_groups 1"):
+        probability_of_improvement([[1.0], [2.0]], [[1.0]])
+    with pytest.raises(ValueError, match="stratum 0: 2 values of X against 1 of Y"):
+        probability_of_improvement([[1.0, 2.0]], [[1.0]])
+    with pytest.raises(ValueError, match=r"\+inf"):
+        probability_of_improvement([[np.inf]], [[1.0]])
+    with pytest.raises(ValueError, match="no pair without NaN"):
+        probability_of_improvement([[np.nan]], [[1.0]])
+    with pytest.raises(ValueError, match="confidence = 1.5: allowed range"):
+        probability_of_improvement([[1.0]], [[0.0]], confidence=1.5)

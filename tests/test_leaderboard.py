@@ -144,6 +144,47 @@ def test_a_readme_figure_equals_the_leaderboard_cell_of_the_same_run():
     assert {k: row[k] for k in leaderboard_row(s)} == leaderboard_row(s)
 
 
+def test_probability_of_improvement_is_against_the_best_classical_with_seeds_paired():
+    from ieds_gym.evaluation.html import ranking_table
+    from ieds_gym.evaluation.report import aggregate, markdown
+    from ieds_gym.evaluation.stats import probability_of_improvement
+
+    entries = [TINY, SuiteEntry("tiny_op", condition1(), NUISANCE, group="heldout")]
+    seeds = [1, 2, 3, 4]
+    level = {"none": 0.0, "qpmr_ffhc": 1.0, "weak": 1.5, "sr": 2.0, "agent": 2.0}
+    rng = np.random.default_rng(1)
+
+    def row(name, seed):
+        sc = level[name] + (0.05 * rng.standard_normal() if name == "agent" else 0.0)
+        return {"seed": seed, "diverged": False, "reason": None, "score": sc,
+                "Te_pp_reduction_pct": 10 * sc, "Fb1z_ac_rms": 5 - sc, "Fb2z_ac_rms": 5 - sc,
+                "Fb3z_ac_rms": 5 - sc}
+
+    kinds = {"none": "reference", "agent": "agent"}
+    pols = [PolicySpec(n, ZeroPolicy, kind=kinds.get(n, "classical")) for n in level]
+    per_entry = {e.name: {p.name: [row(p.name, s) for s in seeds] for p in pols}
+                 for e in entries}
+    per_entry["tiny_op"]["agent"][2] = {"seed": 3, "diverged": True, "reason": "diverged"}
+    res = aggregate(per_entry, pols, entries, seeds, "ieds_gym/TorqueRipple-v1")
+    assert res["meta"]["p_better_vs"] == {"score": "sr", "bearing_z_paper": "sr",
+                                          "bearing_z_heldout": "sr"}
+    o = {r["policy"]: r for r in res["overall"]}
+    assert "p_better_score" not in o["sr"] and o["weak"]["p_better_score"] == 0.0
+    x = [[r.get("score", -np.inf) if not r["diverged"] else -np.inf
+          for r in per_entry[e.name]["agent"]] for e in entries]
+    y = [[r["score"] for r in per_entry[e.name]["sr"]] for e in entries]
+    want = probability_of_improvement(x, y)
+    got = tuple(o["agent"][f"p_better_score{k}"] for k in ("", "_ci95_low", "_ci95_high"))
+    assert got == want and 0.0 < want[0] < 1.0
+    # the bearing force: lower is better, per group; the diverged seed loses there too
+    heldout = probability_of_improvement([[-(5 - v) for v in x[1]]], [[-(5 - v) for v in y[1]]])
+    assert o["agent"]["p_better_bearing_z_heldout"] == heldout[0]
+    md = markdown(res, entries)
+    assert "P(better than sr) | diverged |" in md and "P(lower than sr), heldout" in md
+    assert f"| {want[0]:.2f} [{want[1]:.2f}, {want[2]:.2f}] | 1 |" in md
+    assert "P(better than sr)" in ranking_table(res)
+
+
 def test_bearing_force_per_group_is_the_iqm_of_the_shaft_mean_over_entry_and_seed():
     from ieds_gym.evaluation.report import aggregate, markdown
     from ieds_gym.evaluation.stats import iqm_ci

@@ -144,14 +144,17 @@ def ranking_table(result: dict[str, Any]) -> str:
                            o.get("score_ci95_high"), 2)
         rm, rt = _interval(o.get("reduction_iqm"), o.get("reduction_ci95_low"),
                            o.get("reduction_ci95_high"), 1)
+        pm, pt = _interval(o.get("p_better_score"), o.get("p_better_score_ci95_low"),
+                           o.get("p_better_score_ci95_high"), 2)
         cells = [_name_cell(o), _cell(i), _cell(o.get("kind", "")),
                  _cell(sm, st), _cell(o.get("score_ci95_low"),
                                       _fmt_num(o.get("score_ci95_low"), 2)),
                  _cell(o.get("score_ci95_high"), _fmt_num(o.get("score_ci95_high"), 2)),
-                 _cell(rm, rt), _cell(o.get("n_diverged", 0))]
+                 _cell(rm, rt), _cell(pm, pt), _cell(o.get("n_diverged", 0))]
         rows.append(("added" if o.get("added") else "", cells))
+    vs = result["meta"].get("p_better_vs", {}).get("score", "the best classical")
     head = ["policy", "rank", "kind", "score IQM [95 % CI]", "score CI low",
-            "score CI high", "Te p-p reduction IQM [%]", "diverged"]
+            "score CI high", "Te p-p reduction IQM [%]", f"P(better than {vs})", "diverged"]
     return _table(head, rows, "ranking")
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from . import report
 from .evaluator import PolicySpec, ZeroPolicy, evaluate_entry
 from .suite import SUITE_VERSION, SuiteEntry
 
@@ -147,7 +148,7 @@ def published_specs(pub: dict[str, Any]) -> list[PolicySpec]:
 
 
 def best_classical(pub: dict[str, Any]) -> str | None:
-    """The classical policy with the highest published score (None without one)."""
-    rows = [o for o in pub["overall"] if o["kind"] == "classical" and "score_iqm" in o
-            and o["policy"] != "qpmr_ffhc"]
-    return max(rows, key=lambda o: o["score_iqm"])["policy"] if rows else None
+    """The classical policy with the highest published score (None without one; the rule of
+    :func:`ieds_gym.evaluation.report.best_classical`).
+    """
+    return report.best_classical(pub["overall"])

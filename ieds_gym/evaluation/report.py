@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -16,7 +17,7 @@ from .._io import save_figure, write_json, write_manifest, write_text
 from .cache import ResultsCache, run_cell
 from .evaluator import METRICS, PolicySpec, add_paired_metrics, evaluate_entry, finite
 from .html import write_page
-from .stats import iqm_ci, mean_ci
+from .stats import iqm_ci, mean_ci, probability_of_improvement
 from .suite import EVAL_SEEDS, SUITE_VERSION, SuiteEntry
 
 ENV_ID = "ieds_gym/TorqueRipple-v1"
@@ -179,12 +180,14 @@ def aggregate(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
                 row[f"{key}_iqm"], row[f"{key}_ci95_low"], row[f"{key}_ci95_high"] = \
                     iqm_ci(fbz)
         overall.append(row)
+    compared = add_improvement(overall, per_entry, entries)
     failed = [{"policy": spec.name, "scenario": e.name, "reason": rows[0]["reason"]}
               for e in entries for spec in policies
               if (rows := per_entry[e.name][spec.name]) and rows[0].get("failed")]
     meta = {"suite_version": SUITE_VERSION, "package_version": __version__, "env_id": env_id,
             "seeds": [int(s) for s in seeds], "entries": [e.name for e in entries],
-            "machine": platform.platform(), "python": platform.python_version()}
+            "machine": platform.platform(), "python": platform.python_version(),
+            "p_better_vs": compared}
     return {"meta": meta, "records": records, "overall": overall, "failed": failed}
 
 
@@ -202,6 +205,75 @@ def bearing_z(row: dict[str, Any]) -> float | None:
     return float(np.mean(vals))
 
 
+def best_classical(overall: Sequence[dict[str, Any]], key: str = "score_iqm",
+                   lower: bool = False) -> str | None:
+    """The classical policy with the best ``key`` of its ``overall`` row (the highest score by
+    default; ``lower``: the lowest), leaving out QPMR+FFHC, the score's normaliser; None
+    without one.
+    """
+    rows = [o for o in overall if o["kind"] == "classical" and key in o
+            and o["policy"] != "qpmr_ffhc"]
+    if not rows:
+        return None
+    return (min if lower else max)(rows, key=lambda o: o[key])["policy"]
+
+
+#: What :func:`add_improvement` compares: the overall row's key of the aggregate, whether
+#: lower is better, the suite group it covers (None: every entry) and a row's value.
+IMPROVEMENT: dict[str, tuple[str, bool, str | None, Callable[[dict[str, Any]], Any]]] = {
+    "score": ("score_iqm", False, None, lambda r: r.get("score")),
+    **{f"bearing_z_{g}": (f"bearing_z_{g}_iqm", True, g, bearing_z) for g in GROUPS},
+}
+
+
+def add_improvement(overall: list[dict[str, Any]],
+                    per_entry: dict[str, dict[str, list[dict[str, Any]]]],
+                    entries: Sequence[SuiteEntry]) -> dict[str, str]:
+    """Add ``p_better_<what>`` (and its ``_ci95_low/high``) to every ``overall`` row, in
+    place: the probability that the policy does better than the best classical policy on a
+    seed of an entry (:func:`~ieds_gym.evaluation.stats.probability_of_improvement`, the
+    seeds paired; a diverged run loses), for the score and the bearing z-force of each group
+    (:data:`IMPROVEMENT`). Returns the policy each was compared with.
+    """
+    vs = {}
+    for what, (key, lower, group, value) in IMPROVEMENT.items():
+        ref = best_classical(overall, key, lower)
+        if ref is None:
+            continue
+        vs[what] = ref
+        ents = [e for e in entries if group is None or e.group == group]
+
+        seeds = {e.name: [r["seed"] for r in per_entry[e.name][ref]] for e in ents}
+        y = [_signed(per_entry[e.name][ref], seeds[e.name], value, lower) for e in ents]
+        for o in overall:
+            if o["policy"] == ref:
+                continue
+            x = [_signed(per_entry[e.name][o["policy"]], seeds[e.name], value, lower)
+                 for e in ents]
+            try:
+                p, lo, hi = probability_of_improvement(x, y)
+            except ValueError:  # no seed where both have a value (e.g. a failed policy)
+                continue
+            o[f"p_better_{what}"], o[f"p_better_{what}_ci95_low"], \
+                o[f"p_better_{what}_ci95_high"] = p, lo, hi
+    return vs
+
+
+def _signed(rows: list[dict[str, Any]], seeds: list[int],
+            value: Callable[[dict[str, Any]], Any], lower: bool) -> list[float]:
+    """The rows' values in the order of ``seeds``, higher is better (negated when ``lower``);
+    -inf for a diverged run, NaN where there is no value (a failed cell).
+    """
+    by_seed = {r["seed"]: r for r in rows}
+    out = []
+    for s in seeds:
+        r = by_seed[s]
+        v = value(r)
+        out.append(-math.inf if r["diverged"] else math.nan if v is None
+                   else -float(v) if lower else float(v))
+    return out
+
+
 def _fmt(rec: dict[str, Any] | None, digits: int = 2) -> str:
     if rec is None:
         return "-"
@@ -210,6 +282,14 @@ def _fmt(rec: dict[str, Any] | None, digits: int = 2) -> str:
     if rec.get("n_diverged"):
         s += f" ({rec['n_diverged']} div.)"
     return s
+
+
+def _fmt_p(row: dict[str, Any], what: str) -> str:
+    """``p_better_<what>`` of an overall row as "0.62 [0.48, 0.75]"; "-" without one."""
+    k = f"p_better_{what}"
+    if k not in row:
+        return "-"
+    return f"{row[k]:.2f} [{row[k + '_ci95_low']:.2f}, {row[k + '_ci95_high']:.2f}]"
 
 
 def trained_on_label(trained_on: str | None) -> str:
@@ -231,6 +311,7 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
     """The leaderboard as Markdown tables."""
     recs = {(r["policy"], r["scenario"], r["metric"]): r for r in result["records"]}
     meta = result["meta"]
+    vs = meta.get("p_better_vs", {})
     pols = [o["policy"] for o in result["overall"]]
     lines = [f"# ieds-gym leaderboard (suite {meta['suite_version']}, package "
              f"{meta['package_version']}, {meta['env_id']})", "",
@@ -238,9 +319,13 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
              "[95 % bootstrap CI] over seeds; metrics from the true electromagnetic torque and "
              "the simulated forces, never from the reward.", "",
              "## Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC), IQM over all "
-             "entries and seeds [95 % stratified bootstrap CI over (entry, seed)]", "",
+             "entries and seeds [95 % stratified bootstrap CI over (entry, seed)]; P(better): "
+             "the share of seeds, per entry, on which the policy beats the best classical "
+             "policy (a tie counts one half; mean over entries [95 % stratified bootstrap "
+             "CI]; 0.5 is a tie)", "",
              "| rank | policy | kind | trained on | score IQM [95 % CI] | Te p-p reduction IQM "
-             "[%] | diverged |", "|---|---|---|---|---|---|---|"]
+             f"[%] | P(better than {vs.get('score', '-')}) | diverged |",
+             "|---|---|---|---|---|---|---|---|"]
     ranked = sorted(result["overall"], key=lambda o: -o.get("score_iqm", -np.inf))
     for i, o in enumerate(ranked, 1):
         sc = (f"{o['score_iqm']:.2f} [{o['score_ci95_low']:.2f}, {o['score_ci95_high']:.2f}]"
@@ -249,7 +334,7 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
               f"{o['reduction_ci95_high']:.1f}]" if "reduction_iqm" in o else "-")
         name = o["policy"] + (" (new)" if o.get("added") else "")
         lines.append(f"| {i} | {name} | {o['kind']} | {trained_on_label(o.get('trained_on'))} "
-                     f"| {sc} | {rd} | {o['n_diverged']} |")
+                     f"| {sc} | {rd} | {_fmt_p(o, 'score')} | {o['n_diverged']} |")
     if result.get("failed"):
         lines += ["", "## Failed cells (the policy raised or returned invalid actions; no "
                   "metrics)", "", "| policy | entry | reason |", "|---|---|---|"]
@@ -259,11 +344,16 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
     if have:
         lines += ["", "## Bearing z-force AC RMS per group [N] (mean of shafts 1-3; IQM over "
                   "the group's entries and seeds [95 % stratified bootstrap CI]; lower is "
-                  "better)", "", "| policy | kind | trained on | " + " | ".join(GROUPS) + " |",
-                  "|---" * (len(GROUPS) + 3) + "|"]
+                  "better; P(lower): the share of seeds on which the policy is below the "
+                  "group's best classical policy, as P(better) above)", "",
+                  "| policy | kind | trained on | " + " | ".join(GROUPS) + " | "
+                  + " | ".join(f"P(lower than {vs.get(f'bearing_z_{g}', '-')}), {g}"
+                               for g in GROUPS) + " |",
+                  "|---" * (2 * len(GROUPS) + 3) + "|"]
         for o in have:
             cells = [f"{o[k + '_iqm']:.3f} [{o[k + '_ci95_low']:.3f}, {o[k + '_ci95_high']:.3f}]"
                      if k + "_iqm" in o else "-" for k in (f"bearing_z_{g}" for g in GROUPS)]
+            cells += [_fmt_p(o, f"bearing_z_{g}") for g in GROUPS]
             lines.append(f"| {o['policy']} | {o['kind']} | "
                          f"{trained_on_label(o.get('trained_on'))} | " + " | ".join(cells) + " |")
     lines += ["", "## Te peak-to-peak reduction vs no compensation [%], per entry", ""]

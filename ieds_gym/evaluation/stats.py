@@ -1,4 +1,5 @@
-"""Statistics for the leaderboard: bootstrap confidence intervals, IQM, normalised scores.
+"""Statistics for the leaderboard: bootstrap confidence intervals, IQM, normalised scores and
+the probability of improvement between two policies.
 
 Per (policy, entry, metric): the mean over seeds with a percentile bootstrap interval
 (``scipy.stats.bootstrap``). Aggregated over the suite: the interquartile mean (IQM,
@@ -81,6 +82,55 @@ def iqm_ci(groups: Sequence[Sequence[float]], confidence: float = 0.95
     draws = np.concatenate([a[rng.integers(0, a.size, (BOOTSTRAP_RESAMPLES, a.size))]
                             for a in arrays], axis=1)
     boot = stats.trim_mean(draws, 0.25, axis=1)
+    lo, hi = np.percentile(boot, [50.0 * (1.0 - confidence), 50.0 * (1.0 + confidence)])
+    return point, float(lo), float(hi)
+
+
+def probability_of_improvement(x_groups: Sequence[Sequence[float]],
+                               y_groups: Sequence[Sequence[float]],
+                               confidence: float = 0.95) -> tuple[float, float, float]:
+    """(P, low, high): the probability that X does better than Y on a seed of an entry, with a
+    stratified percentile bootstrap interval; higher values are better (negate a cost).
+
+    Args:
+        x_groups: per stratum (a suite entry), policy X's values on its seeds.
+        y_groups: policy Y's values on the same seeds, in the same order. NaN is a missing
+            value (its pair is dropped; a stratum with no pair is skipped); ``-inf`` is the
+            worst value (a diverged run), which loses to any other and ties with itself.
+        confidence: interval coverage, in (0, 1).
+
+    Per stratum, P is the share of its seeds on which X is better (a tie counts one half);
+    the point is the mean over strata, so that every entry weighs the same. This is rliable's
+    ``probability_of_improvement`` (Agarwal et al. 2021) for *paired* runs: the leaderboard runs
+    every policy on the same drives and seeds, so each seed is compared with its own pair, not
+    with every run of the other policy (the Mann-Whitney form rliable uses for unpaired runs).
+    Each resample redraws the seeds within every stratum, the same draw for both policies.
+    P = 0.5 is a tie; an interval that holds 0.5 does not tell the two apart.
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence = {confidence!r}: allowed range (0, 1)")
+    if len(x_groups) != len(y_groups):
+        raise ValueError(f"x_groups has {len(x_groups)} strata, y_groups {len(y_groups)}; "
+                         "they must pair up")
+    wins = []
+    for i, (xg, yg) in enumerate(zip(x_groups, y_groups, strict=True)):
+        x, y = np.asarray(xg, dtype=float), np.asarray(yg, dtype=float)
+        if x.shape != y.shape or x.ndim != 1:
+            raise ValueError(f"stratum {i}: {x.size} values of X against {y.size} of Y; "
+                             "they must pair up seed by seed")
+        ok = ~np.isnan(x) & ~np.isnan(y)
+        if np.isposinf(x[ok]).any() or np.isposinf(y[ok]).any():
+            raise ValueError(f"stratum {i}: +inf among the values; the worst value is -inf")
+        if ok.any():
+            wins.append((x[ok] > y[ok]) + 0.5 * (x[ok] == y[ok]))
+    if not wins:
+        raise ValueError("x_groups, y_groups: no pair without NaN; need at least one")
+    point = float(np.mean([w.mean() for w in wins]))
+    if all(w.size < 2 or np.ptp(w) == 0.0 for w in wins):
+        return point, point, point
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    boot = np.mean([w[rng.integers(0, w.size, (BOOTSTRAP_RESAMPLES, w.size))].mean(axis=1)
+                    for w in wins], axis=0)
     lo, hi = np.percentile(boot, [50.0 * (1.0 - confidence), 50.0 * (1.0 + confidence)])
     return point, float(lo), float(hi)
 
