@@ -37,6 +37,11 @@ def test_normalized_score():
     assert normalized_score(2.37, 2.37, 1.30) == 0.0
     assert normalized_score(1.30, 2.37, 1.30) == pytest.approx(1.0)
     assert normalized_score(0.5, 2.37, 1.30) > 1.0
+    # a reference worse than no compensation (Condition 2): it scores -1, and a lower ripple
+    # still scores higher (the plain ratio would rank a policy higher the worse it does)
+    assert normalized_score(3.0, 2.0, 2.5) == pytest.approx(-2.0)
+    assert normalized_score(2.5, 2.0, 2.5) == pytest.approx(-1.0)
+    assert normalized_score(1.0, 2.0, 2.5) == pytest.approx(2.0)
     with pytest.raises(ValueError, match="undefined"):
         normalized_score(1.0, 2.0, 2.0)
 

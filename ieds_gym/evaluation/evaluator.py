@@ -148,7 +148,8 @@ def add_paired_metrics(rows: dict[str, list[dict[str, Any]]], none: str = "none"
     """Add ``Te_pp_reduction_pct`` and ``score`` to every row, in place.
 
     ``Te_pp_reduction_pct`` is against no compensation on the same seed; ``score`` is
-    :func:`~ieds_gym.evaluation.stats.normalized_score` on Te p-p (0 = none, 1 = QPMR+FFHC).
+    :func:`~ieds_gym.evaluation.stats.normalized_score` on Te p-p (0 = none, 1 = QPMR+FFHC,
+    higher is better on every entry).
     """
     base = {r["seed"]: r for r in rows.get(none, [])}
     ref = {r["seed"]: r for r in rows.get(reference, [])}

@@ -282,8 +282,8 @@ def render_page(result: dict[str, Any], out_dir: Path | None = None) -> str:
 <p class="meta">Mean [95 % bootstrap CI] over seeds; metrics from the true electromagnetic
 torque and the simulated forces, never from the reward. Click a column header to sort.</p>
 {note}
-<h2 id="ranking-h">Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC), IQM over all
-entries and seeds</h2>
+<h2 id="ranking-h">Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC; -1 on an
+entry where QPMR+FFHC is worse than none), IQM over all entries and seeds</h2>
 {ranking_table(result)}
 <h2>Te peak-to-peak reduction vs no compensation [%], per entry</h2>
 {reduction_table(result)}

@@ -318,7 +318,8 @@ def markdown(result: dict[str, Any], entries: Sequence[SuiteEntry]) -> str:
              f"Seeds: {meta['seeds'][0]}-{meta['seeds'][-1]} ({len(meta['seeds'])}); mean "
              "[95 % bootstrap CI] over seeds; metrics from the true electromagnetic torque and "
              "the simulated forces, never from the reward.", "",
-             "## Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC), IQM over all "
+             "## Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC; -1 on an entry "
+             "where QPMR+FFHC is worse than none), IQM over all "
              "entries and seeds [95 % stratified bootstrap CI over (entry, seed)]; P(better): "
              "the share of seeds, per entry, on which the policy beats the best classical "
              "policy (a tie counts one half; mean over entries [95 % stratified bootstrap "

@@ -142,7 +142,14 @@ def iqm(x: Sequence[float] | np.ndarray) -> float:
 
 
 def normalized_score(value: float, none_value: float, reference_value: float) -> float:
-    """0 = no compensation, 1 = the reference controller (QPMR+FFHC); lower metric is better.
+    """The improvement over no compensation in units of the reference's distance from it:
+    ``(none - value) / |none - reference|``; 0 = no compensation, 1 = the reference controller
+    (QPMR+FFHC) where it helps; lower metric is better, higher score is better on every entry.
+
+    Where the reference is *worse* than no compensation (Condition 2: QPMR+FFHC raises the
+    ripple under the load shock) it scores -1, and a policy that lowers the ripple still
+    scores above 0: the plain ratio ``(none - value) / (none - reference)`` would flip sign
+    there and rank a policy higher the more it raised the ripple.
 
     Returns NaN-free results only: raises when the reference does not differ from no
     compensation by more than 1e-9 of it (the score would be undefined).
@@ -151,4 +158,4 @@ def normalized_score(value: float, none_value: float, reference_value: float) ->
     if not math.isfinite(den) or abs(den) <= 1e-9 * abs(none_value):
         raise ValueError(f"normalized_score: reference ({reference_value!r}) equals no "
                          f"compensation ({none_value!r}); the score is undefined")
-    return (none_value - value) / den
+    return (none_value - value) / abs(den)
