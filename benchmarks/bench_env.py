@@ -60,6 +60,15 @@ def _time_loop(step: Callable[[int], None], n: int, repeats: int) -> float:
     return best
 
 
+def _rate(step: Callable[[int], None], probe: int, seconds: float, repeats: int) -> float:
+    """Calls of step(i) per second: a warm-up and a timing of ``probe`` calls size the run to
+    about ``seconds``, then the best of ``repeats`` runs."""
+    _time_loop(step, probe, 1)  # warm-up
+    t = _time_loop(step, probe, 1)
+    n = max(probe, int(seconds * probe / t))
+    return n / _time_loop(step, n, repeats)
+
+
 def bench_single(env: gym.Env, seconds: float, repeats: int) -> float:
     """Steps/s of a single env (resetting at episode end)."""
     rng = np.random.default_rng(0)
@@ -71,10 +80,7 @@ def bench_single(env: gym.Env, seconds: float, repeats: int) -> float:
         if term or trunc:
             env.reset()
 
-    _time_loop(step, 2000, 1)  # warm-up
-    t = _time_loop(step, 2000, 1)
-    n = max(2000, int(seconds * 2000 / t))
-    return n / _time_loop(step, n, repeats)
+    return _rate(step, 2000, seconds, repeats)
 
 
 def bench_vector(num_envs: int, seconds: float, repeats: int, **env_kwargs: Any) -> float:
@@ -87,10 +93,7 @@ def bench_vector(num_envs: int, seconds: float, repeats: int, **env_kwargs: Any)
     def step(i: int) -> None:
         venv.step(pool[i & 63])
 
-    _time_loop(step, 200, 1)
-    t = _time_loop(step, 200, 1)
-    n = max(200, int(seconds * 200 / t))
-    return n * num_envs / _time_loop(step, n, repeats)
+    return num_envs * _rate(step, 200, seconds, repeats)
 
 
 def bench_sb3(num_envs: int, full_info: bool, seconds: float, repeats: int) -> float:
@@ -106,10 +109,7 @@ def bench_sb3(num_envs: int, full_info: bool, seconds: float, repeats: int) -> f
     def step(i: int) -> None:
         venv.step(pool[i & 63])
 
-    _time_loop(step, 200, 1)
-    t = _time_loop(step, 200, 1)
-    n = max(200, int(seconds * 200 / t))
-    return n * num_envs / _time_loop(step, n, repeats)
+    return num_envs * _rate(step, 200, seconds, repeats)
 
 
 def bench_gem(seconds: float, repeats: int) -> float | None:
@@ -131,10 +131,7 @@ def bench_gem(seconds: float, repeats: int) -> float | None:
             if out[2] or out[3]:
                 env.reset()
 
-        _time_loop(step, 500, 1)
-        t = _time_loop(step, 500, 1)
-        n = max(500, int(seconds * 500 / t))
-        return n / _time_loop(step, n, repeats)
+        return _rate(step, 500, seconds, repeats)
 
 
 def main() -> None:
