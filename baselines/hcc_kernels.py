@@ -38,7 +38,6 @@ __all__ = [
     "observer_reset",
     "observer_step",
     "observer_window",
-    "pi_step",
     "pi_step_leaky",
     "resonance_in_range",
     "resonant_coeffs",
@@ -364,55 +363,23 @@ def observer_step(x: float, n_win: int, buf: np.ndarray, state: np.ndarray) -> t
 
 
 @njit(cache=True)
-def pi_step(
-    e: float, kp: float, ki: float, ts: float, u_min: float, u_max: float, state: np.ndarray
-) -> float:
-    """Discrete PI with a forward-Euler integrator, output clamp and integrator-clamp anti-windup.
-
-    ``u_k = clip(kp e_k + I_k, u_min, u_max)``, then
-    ``I_{k+1} = clip(I_k + ki ts e_k, u_min, u_max)``. The output uses the integrator state
-    before this sample's update (forward Euler). The integrator is clamped to the output range, so
-    it cannot wind up beyond what the output can deliver.
-
-    Args:
-        e: Error [A].
-        kp: Proportional gain [V/A].
-        ki: Integral gain [V/(A s)].
-        ts: Sample time [s].
-        u_min: Lower output limit [V].
-        u_max: Upper output limit [V].
-        state: Float64 array of length >= 1; ``state[0]`` is the integrator I [V].
-
-    Returns:
-        Output voltage [V].
-    """
-    integ = state[0]
-    u = kp * e + integ
-    if u > u_max:
-        u = u_max
-    elif u < u_min:
-        u = u_min
-    integ += ki * ts * e
-    if integ > u_max:
-        integ = u_max
-    elif integ < u_min:
-        integ = u_min
-    state[0] = integ
-    return u
-
-
-@njit(cache=True)
 def pi_step_leaky(
     e: float, kp: float, ki: float, leak: float, ts: float, u_min: float, u_max: float,
     state: np.ndarray,
 ) -> float:
-    """:func:`pi_step` with a leaky integrator: ``I_{k+1} = (1 - leak Ts) I_k + ki Ts e_k``.
+    """Discrete PI with a forward-Euler leaky integrator, output clamp and integrator-clamp
+    anti-windup.
+
+    ``u_k = clip(kp e_k + I_k, u_min, u_max)``, then
+    ``I_{k+1} = clip((1 - leak Ts) I_k + ki Ts e_k, u_min, u_max)``: the output uses the
+    integrator state before this sample's update, and the integrator is clamped to the output
+    range, so it cannot wind up beyond what the output can deliver.
 
     For a PI on a signal without DC (the FFHC's harmonic current), the integrator's DC is an
     unobservable mode: nothing pulls it back, so start-up transients leave it anywhere up to
     the clamp, eating the compensation's voltage range. The leak (a pole at ``-leak`` rad/s
-    instead of 0) lets that DC decay with time constant ``1/leak``; ``leak = 0`` is
-    :func:`pi_step` exactly.
+    instead of 0) lets that DC decay with time constant ``1/leak``; ``leak = 0`` is the plain
+    PI.
 
     Args:
         e: Error [A].

@@ -21,7 +21,6 @@ from baselines.gains import (
 )
 from baselines.hcc_kernels import (
     TS,
-    pi_step,
     pi_step_leaky,
     resonant_coeffs,
     resonant_coeffs_zero_dc,
@@ -93,11 +92,13 @@ def test_zero_dc_form_guards():
 # ------------------------------------------------------------------------- leaky PI ---
 
 def test_leaky_pi_equals_pi_without_leak_and_decays_with_it():
-    s1, s2 = np.zeros(1), np.zeros(1)
+    s1, integ = np.zeros(1), 0.0
     rng = np.random.default_rng(0)
-    for e in rng.normal(size=200):
-        assert pi_step_leaky(e, 0.3, 300.0, 0.0, TS, -10, 10, s1) == pi_step(
-            e, 0.3, 300.0, TS, -10, 10, s2)
+    for e in 20 * rng.normal(size=200):  # large enough to reach the clamps
+        u_ref = min(max(0.3 * e + integ, -10.0), 10.0)  # the plain clamped PI, forward Euler
+        integ = min(max(integ + 300.0 * TS * e, -10.0), 10.0)
+        assert pi_step_leaky(e, 0.3, 300.0, 0.0, TS, -10, 10, s1) == u_ref
+        assert s1[0] == integ
     s = np.array([5.0])
     for _ in range(1000):  # 0.1 s at leak 10 /s: e^-1
         pi_step_leaky(0.0, 0.3, 300.0, 10.0, TS, -10, 10, s)

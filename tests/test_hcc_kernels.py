@@ -29,7 +29,7 @@ from baselines.hcc_kernels import (
     observer_reset,
     observer_step,
     observer_window,
-    pi_step,
+    pi_step_leaky,
     resonance_in_range,
     resonant_coeffs,
 )
@@ -252,19 +252,19 @@ def test_observer_reset():
 def test_pi_forward_euler():
     state = np.zeros(1)
     kp, ki = 0.3, 300.0
-    assert pi_step(2.0, kp, ki, TS, -10.0, 10.0, state) == pytest.approx(0.6)
+    assert pi_step_leaky(2.0, kp, ki, 0.0, TS, -10.0, 10.0, state) == pytest.approx(0.6)
     assert state[0] == pytest.approx(ki * TS * 2.0)
-    assert pi_step(2.0, kp, ki, TS, -10.0, 10.0, state) == pytest.approx(0.6 + 0.06)
+    assert pi_step_leaky(2.0, kp, ki, 0.0, TS, -10.0, 10.0, state) == pytest.approx(0.6 + 0.06)
 
 
 def test_pi_clamp_and_anti_windup():
     state = np.zeros(1)
     for _ in range(100000):
-        u = pi_step(50.0, 0.3, 300.0, TS, -10.0, 10.0, state)
+        u = pi_step_leaky(50.0, 0.3, 300.0, 0.0, TS, -10.0, 10.0, state)
     assert u == 10.0
     assert state[0] == 10.0  # integrator clamped, not wound up
     # the sign reversal pulls the output out of saturation at once
-    assert pi_step(-5.0, 0.3, 300.0, TS, -10.0, 10.0, state) == pytest.approx(10.0 - 1.5)
+    assert pi_step_leaky(-5.0, 0.3, 300.0, 0.0, TS, -10.0, 10.0, state) == pytest.approx(10.0 - 1.5)
 
 
 def test_blend():
