@@ -102,6 +102,23 @@ def test_page_is_written_self_contained_with_every_policy(board):
     assert all(s.startswith("data:image/png;base64,") for s in imgs)
 
 
+def test_bearing_table_is_the_markdown_one(board):
+    """The page's bearing z-force per group shows the JSON's IQM and interval, row by row."""
+    page = (board / "index.html").read_text()
+    js = json.loads((board / "leaderboard.json").read_text())
+    assert sorted(_rows(page, "bearing").names) == sorted(o["policy"] for o in js["overall"])
+    table = page[page.index('id="bearing"'):]
+    table = table[:table.index("</table>")]
+    assert "<th>paper [N]</th>" in table
+    for o in js["overall"]:
+        m, lo, hi = (o[f"bearing_z_paper{k}"] for k in ("_iqm", "_ci95_low", "_ci95_high"))
+        want = f"{m:.3f}" if lo == m == hi else f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
+        assert f'data-v="{m!r}">{want}</td>' in table
+    md = (board / "leaderboard.md").read_text()
+    for o in js["overall"]:  # the same figures in the Markdown's table
+        assert f"{o['bearing_z_paper_iqm']:.3f} [" in md
+
+
 def test_added_rows_are_marked(board):
     js = json.loads((board / "leaderboard.json").read_text())
     for o in js["overall"]:

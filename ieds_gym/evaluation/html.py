@@ -2,10 +2,11 @@
 
 Everything the page needs is inside it (styles, the sorting script, the figures as base64
 PNG), so it opens from a file, an e-mail attachment or a CI artefact with no network. It shows
-the ranking with intervals, the Te p-p reduction per entry, one table per entry with every
-metric, a card per policy (kind, what it was trained on, the spec that was run, its hash and
-the command that reproduces its row) and the figures. Every table sorts by any column on a
-click on its header (numbers by value, intervals by their centre). Rows that
+the ranking with intervals, the bearing z-force per group, the Te p-p reduction per entry, one
+table per entry with every metric, a card per policy (kind, what it was trained on, the spec
+that was run, its hash and the command that reproduces its row) and the figures. Every table
+sorts by any column on a click on its header (numbers by value, intervals by their centre).
+Rows that
 ``ieds-gym leaderboard --against-published`` added to the published table (``"added": true``
 in ``overall``) carry the class ``added`` and a "new" badge.
 """
@@ -158,6 +159,30 @@ def ranking_table(result: dict[str, Any]) -> str:
     return _table(head, rows, "ranking")
 
 
+def bearing_table(result: dict[str, Any]) -> str:
+    """The bearing z-force AC RMS per suite group (IQM [95 % CI] over the group's entries and
+    seeds, the mean of shafts 1-3) and the probability of being lower than the group's best
+    classical policy: the Markdown's table of the same name, rows in the ranking's order.
+    """
+    groups = [g for g in dict.fromkeys(r.get("group") for r in result["records"])
+              if any(f"bearing_z_{g}_iqm" in o for o in result["overall"])]
+    vs = result["meta"].get("p_better_vs", {})
+    rows = []
+    for o in ranked(result):
+        if not any(f"bearing_z_{g}_iqm" in o for g in groups):
+            continue
+        cells = [_name_cell(o), _cell(o.get("kind", ""))]
+        for key, digits in [(f"bearing_z_{g}_iqm", 3) for g in groups] + \
+                [(f"p_better_bearing_z_{g}", 2) for g in groups]:
+            stem = key.removesuffix("_iqm")
+            cells.append(_cell(*_interval(o.get(key), o.get(f"{stem}_ci95_low"),
+                                          o.get(f"{stem}_ci95_high"), digits)))
+        rows.append(("added" if o.get("added") else "", cells))
+    head = ["policy", "kind", *[f"{g} [N]" for g in groups],
+            *[f"P(lower than {vs.get(f'bearing_z_{g}', '-')}), {g}" for g in groups]]
+    return _table(head, rows, "bearing")
+
+
 def _fmt_num(x: Any, digits: int) -> str:
     v = _num(x)
     return "-" if v is None else f"{v:.{digits}f}"
@@ -285,6 +310,9 @@ torque and the simulated forces, never from the reward. Click a column header to
 <h2 id="ranking-h">Ranking: normalised score (0 = no compensation, 1 = QPMR+FFHC; -1 on an
 entry where QPMR+FFHC is worse than none), IQM over all entries and seeds</h2>
 {ranking_table(result)}
+<h2>Bearing z-force AC RMS per group [N] (mean of shafts 1-3; IQM over the group's entries and
+seeds; lower is better)</h2>
+{bearing_table(result)}
 <h2>Te peak-to-peak reduction vs no compensation [%], per entry</h2>
 {reduction_table(result)}
 <h2>Policies</h2>
