@@ -30,7 +30,9 @@ def _base(name: str) -> Any:
 def exported_policy(path: Path, *, trust_pickle: bool = False) -> Any:
     """An exported agent as the leaderboard runs it: a residual agent wrapped around a fresh
     base from the registry (the base its ``policy.json`` names, with the recorded gain), any
-    other as loaded. The one place that combines an export with its base."""
+    other as loaded: what the shipped agents, ``--user-policy DIR`` and the benchmark scripts
+    run (training wraps the model it trains around the base instance it trained with).
+    """
     from .wrappers import ResidualPolicy
 
     agent = load_policy(path, trust_pickle=trust_pickle)
@@ -42,7 +44,8 @@ def export_spec(path: Path, name: str, *, kind: str = "agent", source: str = "",
                 spec: str = "", hash: str = "", trust_pickle: bool = False) -> PolicySpec:
     """The PolicySpec of an exported agent: :func:`exported_policy` as its factory, the
     export's interface settings, what it was trained on, and (residual agents) its base in
-    ``uses`` so that the results cache follows the base's code."""
+    ``uses`` so that the results cache follows the base's code.
+    """
     pol = load_policy(path, trust_pickle=trust_pickle)
     config = getattr(pol, "config", None) or {}
     res = config.get("residual")
@@ -74,7 +77,8 @@ def trained_on(config: dict[str, Any]) -> str:
 def load_model(path: Path, *, trust_pickle: bool = False) -> PolicySpec:
     """A user's saved model (a shipped-format directory, or with ``trust_pickle`` an SB3
     archive) as a PolicySpec of kind ``"user"``; a residual agent runs with its base from
-    the registry, as the shipped ones do (:func:`exported_policy`)."""
+    the registry, as the shipped ones do (:func:`exported_policy`).
+    """
     return export_spec(path, path.name, kind="user", trust_pickle=trust_pickle)
 
 

@@ -242,7 +242,6 @@ def add_improvement(overall: list[dict[str, Any]],
             continue
         vs[what] = ref
         ents = [e for e in entries if group is None or e.group == group]
-
         seeds = {e.name: [r["seed"] for r in per_entry[e.name][ref]] for e in ents}
         y = [_signed(per_entry[e.name][ref], seeds[e.name], value, lower) for e in ents]
         for o in overall:
