@@ -17,7 +17,8 @@ What DIR holds:
   sha256 (json), taken between two rollouts every ``checkpoint_freq`` env steps and at the
   end (:class:`Checkpointer`);
 * ``eval/evaluations.npz``: the periodic deterministic evaluation on a separate env
-  (``EvalCallback``), ``tb/``: TensorBoard logs;
+  (``EvalCallback``, the file replaced atomically: :class:`AtomicEvalCallback`), ``tb/``:
+  TensorBoard logs;
 * ``manifest.json``: written when the run starts (``"status": "running"``) and when it ends
   (``"finished"``): command, resolved config and its hash, seeds, versions, machine, wall time,
   interruptions, and the final evaluation in physical metrics.
@@ -55,13 +56,14 @@ import random
 import shutil
 import sys
 import time
+import zipfile
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from ieds_gym._cli_args import positive_int
 from ieds_gym._cli_args import seed as seed_arg
@@ -281,6 +283,32 @@ class Checkpointer(BaseCallback):
     def save(self) -> Path:
         self.last = int(self.model.num_timesteps)
         return save_checkpoint(self.model, self.directory, wall_time_s=self.wall())
+
+
+class AtomicEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback`` whose ``evaluations.npz`` is replaced atomically.
+
+    ``EvalCallback`` rewrites the file in place after every evaluation (``np.savez``), so a
+    run killed during that write left a truncated file, and ``--resume`` then failed reading
+    it. Here SB3 writes ``evaluations.partial.npz`` and the callback renames it over
+    ``evaluations.npz`` (``os.replace``): a kill at any moment leaves the previous complete
+    file.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.final_path: Path | None = None
+        if self.log_path is not None:  # SB3 appends ".npz" to log_path when it saves
+            self.final_path = Path(self.log_path + ".npz")
+            self.log_path = self.log_path + ".partial"
+
+    def _on_step(self) -> bool:
+        go_on = super()._on_step()
+        if self.final_path is not None:
+            partial = Path(self.log_path + ".npz")
+            if partial.exists():
+                os.replace(partial, self.final_path)
+        return go_on
 
 
 # -------------------------------------------------------------------- checkpoints ---
@@ -611,14 +639,25 @@ def resume(run_dir: str | Path, *, progress_bar: bool = True, base_policy: Any =
 
 
 def _restore_evaluations(cb: Any, path: Path, upto: int) -> None:
-    """Give a resumed run's EvalCallback the evaluations made before the checkpoint."""
+    """Give a resumed run's EvalCallback the evaluations made before the checkpoint.
+
+    A file that cannot be read (truncated by a kill in a run from before
+    :class:`AtomicEvalCallback`) is reported on stderr and the run goes on without them.
+    """
     if not path.is_file():
         return
-    with np.load(path) as d:
-        keep = d["timesteps"] <= upto
-        cb.evaluations_timesteps = d["timesteps"][keep].tolist()
-        cb.evaluations_results = d["results"][keep].tolist()
-        cb.evaluations_length = d["ep_lengths"][keep].tolist()
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            keep = d["timesteps"] <= upto
+            timesteps, results = d["timesteps"][keep], d["results"][keep]
+            lengths = d["ep_lengths"][keep]
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
+        print(f"ieds-gym train: warning: {path} cannot be read ({type(e).__name__}: {e}); "
+              "the evaluations before the checkpoint are not restored", file=sys.stderr)
+        return
+    cb.evaluations_timesteps = timesteps.tolist()
+    cb.evaluations_results = results.tolist()
+    cb.evaluations_length = lengths.tolist()
     if cb.evaluations_results:
         cb.best_mean_reward = float(np.max(np.mean(cb.evaluations_results, axis=1)))
 
@@ -628,7 +667,7 @@ def _run(cfg: AgentConfig, out: Path, manifest: dict[str, Any], checkpoints: Pat
          callbacks: list[Any] | None, final_eval: bool) -> TrainResult:
     """The training itself, from scratch (``checkpoints`` None) or from a checkpoint."""
     import torch as th
-    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList
 
     t = cfg.train
     n, seed, total = manifest["n_envs"], manifest["seed"], manifest["timesteps_requested"]
@@ -673,10 +712,11 @@ def _run(cfg: AgentConfig, out: Path, manifest: dict[str, Any], checkpoints: Pat
     if progress_bar:
         cbs.append(TqdmCallback(total, desc=f"{short} seed {seed}"))
     if t["eval_freq"] > 0:
-        ev = EvalCallback(eval_env, callback_on_new_best=on_best if t["export"] == "best"
-                          else None, n_eval_episodes=t["n_eval_episodes"],
-                          eval_freq=max(t["eval_freq"] // n, 1), log_path=str(out / "eval"),
-                          deterministic=True, verbose=0)
+        ev = AtomicEvalCallback(eval_env, callback_on_new_best=on_best
+                                if t["export"] == "best" else None,
+                                n_eval_episodes=t["n_eval_episodes"],
+                                eval_freq=max(t["eval_freq"] // n, 1),
+                                log_path=str(out / "eval"), deterministic=True, verbose=0)
         ev.n_calls = done // n  # the evaluation schedule continues where it was
         _restore_evaluations(ev, out / "eval" / "evaluations.npz", done)
         cbs.append(ev)

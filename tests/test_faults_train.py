@@ -131,6 +131,61 @@ def test_corrupted_checkpoint_is_reported_and_the_previous_one_used(tmp_path, ca
     assert "cannot be read" in capsys.readouterr().err
 
 
+def test_evaluations_are_replaced_atomically_and_a_broken_file_does_not_stop_a_resume(
+        tmp_path, capsys, monkeypatch):
+    """A kill while SB3 writes the evaluations leaves the previous complete file (SB3 writes a
+    partial file that is renamed over it); a file left truncated by an older run is reported
+    on resume, which goes on without the earlier evaluations."""
+    from agents.config import load_config as load
+    from agents.train import AtomicEvalCallback, train
+
+    cfg_path = _config(tmp_path, total=256, checkpoint_freq=32)
+    out = tmp_path / "run"
+    with pytest.raises(Crash):
+        train(load(cfg_path), out, seed=2, progress_bar=False, tensorboard=False,
+              callbacks=[_crash_after(100)], final_eval=False)
+    evals = out / "eval" / "evaluations.npz"
+    with np.load(evals) as d:
+        assert list(d["timesteps"]) == list(range(16, 97, 16))  # eval_freq 16 env steps
+    assert not list((out / "eval").glob("*partial*"))
+    # SB3 never writes the file that is read back: a kill in its second np.savez hits the
+    # partial file, and the first evaluation's complete file stays
+    written = []
+    real = np.savez
+
+    def dying_savez(file, *a, **kw):  # numpy's own savez: the export's calls pass through
+        if not (isinstance(file, str) and "evaluations" in file):
+            return real(file, *a, **kw)
+        written.append(file)
+        if len(written) == 1:
+            return real(file, *a, **kw)
+        Path(str(file) + ".npz").write_bytes(b"PK\x03\x04 half a zip")
+        raise Crash("killed while writing")
+
+    import stable_baselines3.common.callbacks as sb3_callbacks
+
+    monkeypatch.setattr(sb3_callbacks.np, "savez", dying_savez)
+    with pytest.raises(Crash, match="killed while writing"):
+        train(load(cfg_path), tmp_path / "run2", seed=2, progress_bar=False,
+              tensorboard=False, final_eval=False)
+    monkeypatch.setattr(sb3_callbacks.np, "savez", real)
+    assert len(written) == 2 and all(w.endswith("evaluations.partial") for w in written)
+    with np.load(tmp_path / "run2" / "eval" / "evaluations.npz") as d:
+        assert list(d["timesteps"]) == [16]
+    assert issubclass(AtomicEvalCallback, sb3_callbacks.EvalCallback)
+    before = evals.read_bytes()
+    # a truncated file from a run before the fix: reported, and the resume finishes
+    evals.write_bytes(before[:40])
+    assert run_train(_args("--resume", str(out), "--no-progress")) == 0
+    err = capsys.readouterr().err
+    assert f"warning: {evals} cannot be read" in err and "not restored" in err
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["status"] == "finished" and m["timesteps_done"] == 256
+    at = m["interruptions"][0]["at_timesteps"]
+    with np.load(evals) as d:  # the evaluations after the resume, intact
+        assert list(d["timesteps"]) == list(range(at + 16, 257, 16))
+
+
 @pytest.mark.slow
 def test_sigkill_after_the_first_checkpoint_then_resume(tmp_path):
     """A run killed with SIGKILL after its first checkpoint, resumed, finishes; its export
