@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ieds_gym.evaluation.evaluator import PolicySpec
+from ieds_gym.evaluation.evaluator import PolicyError, PolicySpec
 from ieds_gym.evaluation.registry import get_policy
 from ieds_gym.evaluation.specs import sha256_path
 
@@ -78,8 +78,19 @@ def load_model(path: Path, *, trust_pickle: bool = False) -> PolicySpec:
     """A user's saved model (a shipped-format directory, or with ``trust_pickle`` an SB3
     archive) as a PolicySpec of kind ``"user"``; a residual agent runs with its base from
     the registry, as the shipped ones do (:func:`exported_policy`).
+
+    Raises:
+        PolicyError: a residual agent whose base is not a registered classical policy.
     """
-    return export_spec(path, path.name, kind="user", trust_pickle=trust_pickle)
+    spec = export_spec(path, path.name, kind="user", trust_pickle=trust_pickle)
+    for base in spec.uses:  # checked here, not per shipped agent: listing them is the registry
+        try:
+            get_policy(base, kinds=("classical",))
+        except PolicyError as e:
+            raise PolicyError(f"{path}: a residual agent on base {base!r} (policy.json "
+                              f"'residual.base'), not a registered classical policy: {e}"
+                              ) from None
+    return spec
 
 
 def train_command(argv: list[str]) -> int:

@@ -265,7 +265,7 @@ def test_registry_spec_records_name_spec_hash_kind(user_dir):
     assert "ieds_gym/TorqueRipple-v1" in shipped["ppo_torque_ripple"].trained_on
 
 
-def test_a_residual_export_given_as_a_path_runs_with_its_base_as_the_shipped_one():
+def test_a_residual_export_given_as_a_path_runs_with_its_base_as_the_shipped_one(tmp_path):
     """``--user-policy DIR`` of a residual agent's export: wrapped with the base its
     policy.json names, the base in ``uses`` (cache key), the same actions as the registry's."""
     import numpy as np
@@ -288,6 +288,21 @@ def test_a_residual_export_given_as_a_path_runs_with_its_base_as_the_shipped_one
     a, b = rollout(mine, kw, [10_000]), rollout(ref, kw, [10_000])
     np.testing.assert_array_equal(a.records[0], b.records[0])
     assert not np.array_equal(a.records[0], rollout(ref.base, kw, [10_000]).records[0])
+    # a base that is not a registered classical policy is refused when the spec is read
+    import shutil
+
+    from ieds_gym.evaluation.evaluator import PolicyError
+
+    for base in ("nope", "ppo_torque_ripple"):
+        bad = tmp_path / base
+        shutil.copytree(d, bad)
+        cfg = json.loads((bad / "policy.json").read_text())
+        cfg["residual"]["base"] = base
+        (bad / "policy.json").write_text(json.dumps(cfg))
+        with pytest.raises(PolicyError, match=rf"{bad}: a residual agent on base '{base}' "
+                                              r"\(policy.json 'residual.base'\), not a "
+                                              r"registered classical policy"):
+            registry.user_policy(str(bad))
 
 
 # ------------------------------------------------------- evaluate, as the README types it --
