@@ -11,11 +11,15 @@ perturbed drives) **with training-time evaluation seeds (10000 and up), never th
 
 Printed table: per design, the Te p-p reduction [%] against no compensation on Condition 1, the
 IQM over the held-out points (x evaluation seeds), perturbed, sensor_offset and Condition 2, the
-normalised-score IQM over all entries (0 = none, 1 = QPMR+FFHC), the largest change of the mean
-torque against no compensation (same entry and seed) and the training wall time; each the mean
+normalised-score IQM over all entries (0 = none, 1 = QPMR+FFHC), the probability that the run
+beats speed_resonant seed by seed (the leaderboard's P(better), ``report.improvement``), the
+largest change of the mean torque against no compensation (same entry and seed) and the
+training wall time; each the mean
 over the training seeds with a 95 % Student-t interval over them (with 3 seeds a bootstrap
 interval would understate the spread). For the bearing-force id
-the bearing z-force AC RMS (mean of shafts 1-3) per group replaces the torque columns.
+the bearing z-force AC RMS (mean of shafts 1-3) per group replaces the torque columns, and the
+paired column is the probability of a lower z-force than speed_resonant's on the perturbed
+drives (on the 20 further seeds with ``--more-seeds``).
 
 Usage (one job at a time on the 2-core machine; finished runs are reused, and evaluations go
 through the leaderboard's results cache (``ieds_gym.evaluation.cache``, ``OUT/<env>/cache``),
@@ -80,8 +84,11 @@ DEFAULT_EVAL_SEEDS = (10_100, 10_101, 10_102)
 #: the seed-to-seed spread; Condition 2's load shock), beyond DEFAULT_EVAL_SEEDS.
 MORE_SEEDS = {"perturbed": tuple(range(10_110, 10_130)), "condition2": tuple(range(10_110, 10_120))}
 TORQUE_COLUMNS = ("condition1", "heldout_iqm", "perturbed", "sensor_offset", "condition2",
-                  "score_iqm", "mean_torque_error_pct", "wall_s")
-BEARING_COLUMNS = ("fb_paper", "fb_heldout", "fb_perturbed", "condition1_Te_pp_red", "wall_s")
+                  "score_iqm", "p_better", "mean_torque_error_pct", "wall_s")
+BEARING_COLUMNS = ("fb_paper", "fb_heldout", "fb_perturbed", "p_better",
+                   "condition1_Te_pp_red", "wall_s")
+#: The policy the paired column compares with (the strongest classical reference).
+PAIRED_WITH = "speed_resonant"
 
 
 def config_file(env_id: str, design: str) -> Path:
@@ -261,11 +268,21 @@ def main(argv: list[str] | None = None) -> int:
             v = evaluator.finite([report.bearing_z(r) if bearing else r.get("Te_pp_reduction_pct")
                                   for r in rs])
             metrics[n][f"more_{e.name}"] = float(np.mean(v)) if v else math.nan
+    # paired seed by seed against the strongest reference, as the leaderboard's P(better):
+    # the score over every entry, or the perturbed drives' bearing force (on the more seeds
+    # when given)
+    what = "bearing_z_perturbed" if bearing else "score"
+    p_rows, p_entries = (more_rows, more) if bearing and more else (rows, entries)
+    for n, m in metrics.items():
+        m["p_better"] = math.nan if n == PAIRED_WITH else \
+            report.improvement(p_rows, p_entries, n, PAIRED_WITH, what)[0]
     cols = (BEARING_COLUMNS if bearing else TORQUE_COLUMNS) \
         + tuple(f"more_{e.name}" for e in more)
     heads = {"condition1": "Condition 1 [%]", "heldout_iqm": "held-out IQM [%]",
              "perturbed": "perturbed [%]", "sensor_offset": "sensor_offset [%]",
              "condition2": "Condition 2 [%]", "score_iqm": "score IQM",
+             "p_better": (f"P(lower than {PAIRED_WITH}), perturbed" if bearing else
+                          f"P(better than {PAIRED_WITH})"),
              "mean_torque_error_pct": "max mean-torque change [%]",
              "wall_s": "training wall [s]",
              "fb_paper": "bearing z AC RMS, paper [N]", "fb_heldout": "held-out [N]",
@@ -283,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     for ref in [s.name for s in refs]:
         m = metrics[ref]
         cells = ["-" if c == "wall_s" else fmt(m[c], m[c], m[c],
+                                               2 if c == "p_better" else
                                                3 if c == "score_iqm" or bearing else 1)
                  for c in cols]
         kind = "reference" if ref == "none" else "classical"
@@ -295,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
             m, lo, hi = t_interval([metrics[n].get(c, math.nan) for n in names])
             table[design][c] = [m, lo, hi]
             digits = 0 if c == "wall_s" else (
+                2 if c == "p_better" else
                 3 if bearing and c.startswith("more_") else
                 2 if c == "score_iqm" or bearing else 1)
             cells.append(fmt(m, lo, hi, digits))

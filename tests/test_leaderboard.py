@@ -146,7 +146,7 @@ def test_a_readme_figure_equals_the_leaderboard_cell_of_the_same_run():
 
 def test_probability_of_improvement_is_against_the_best_classical_with_seeds_paired():
     from ieds_gym.evaluation.html import ranking_table
-    from ieds_gym.evaluation.report import aggregate, markdown
+    from ieds_gym.evaluation.report import aggregate, improvement, markdown
     from ieds_gym.evaluation.stats import probability_of_improvement
 
     entries = [TINY, SuiteEntry("tiny_op", condition1(), NUISANCE, group="heldout")]
@@ -176,6 +176,9 @@ def test_probability_of_improvement_is_against_the_best_classical_with_seeds_pai
     want = probability_of_improvement(x, y)
     got = tuple(o["agent"][f"p_better_score{k}"] for k in ("", "_ci95_low", "_ci95_high"))
     assert got == want and 0.0 < want[0] < 1.0
+    assert improvement(per_entry, entries, "agent", "sr") == want  # what the benchmarks call
+    with pytest.raises(ValueError, match=r"what = 'bearing': allowed \['score', "):
+        improvement(per_entry, entries, "agent", "sr", "bearing")
     # the bearing force: lower is better, per group; the diverged seed loses there too
     heldout = probability_of_improvement([[-(5 - v) for v in x[1]]], [[-(5 - v) for v in y[1]]])
     assert o["agent"]["p_better_bearing_z_heldout"] == heldout[0]

@@ -230,32 +230,47 @@ def add_improvement(overall: list[dict[str, Any]],
                     per_entry: dict[str, dict[str, list[dict[str, Any]]]],
                     entries: Sequence[SuiteEntry]) -> dict[str, str]:
     """Add ``p_better_<what>`` (and its ``_ci95_low/high``) to every ``overall`` row, in
-    place: the probability that the policy does better than the best classical policy on a
-    seed of an entry (:func:`~ieds_gym.evaluation.stats.probability_of_improvement`, the
-    seeds paired; a diverged run loses), for the score and the bearing z-force of each group
-    (:data:`IMPROVEMENT`). Returns the policy each was compared with.
+    place: :func:`improvement` against the best classical policy, for the score and the
+    bearing z-force of each group (:data:`IMPROVEMENT`). Returns the policy each was
+    compared with.
     """
     vs = {}
-    for what, (key, lower, group, value) in IMPROVEMENT.items():
+    for what, (key, lower, _, _) in IMPROVEMENT.items():
         ref = best_classical(overall, key, lower)
         if ref is None:
             continue
         vs[what] = ref
-        ents = [e for e in entries if group is None or e.group == group]
-        seeds = {e.name: [r["seed"] for r in per_entry[e.name][ref]] for e in ents}
-        y = [_signed(per_entry[e.name][ref], seeds[e.name], value, lower) for e in ents]
         for o in overall:
             if o["policy"] == ref:
                 continue
-            x = [_signed(per_entry[e.name][o["policy"]], seeds[e.name], value, lower)
-                 for e in ents]
             try:
-                p, lo, hi = probability_of_improvement(x, y)
+                p, lo, hi = improvement(per_entry, entries, o["policy"], ref, what)
             except ValueError:  # no seed where both have a value (e.g. a failed policy)
                 continue
             o[f"p_better_{what}"], o[f"p_better_{what}_ci95_low"], \
                 o[f"p_better_{what}_ci95_high"] = p, lo, hi
     return vs
+
+
+def improvement(per_entry: dict[str, dict[str, list[dict[str, Any]]]],
+                entries: Sequence[SuiteEntry], name: str, ref: str,
+                what: str = "score") -> tuple[float, float, float]:
+    """(P, low, high): the probability that policy ``name`` does better than ``ref`` on a seed
+    of an entry (:func:`~ieds_gym.evaluation.stats.probability_of_improvement`, the seeds
+    paired, a diverged run losing), on ``what`` of :data:`IMPROVEMENT` over the entries it
+    covers, from the per-entry rows (paired metrics added).
+
+    Raises:
+        ValueError: ``what`` unknown, or no seed where both have a value.
+    """
+    if what not in IMPROVEMENT:
+        raise ValueError(f"what = {what!r}: allowed {list(IMPROVEMENT)}")
+    _, lower, group, value = IMPROVEMENT[what]
+    ents = [e for e in entries if group is None or e.group == group]
+    seeds = {e.name: [r["seed"] for r in per_entry[e.name][ref]] for e in ents}
+    y = [_signed(per_entry[e.name][ref], seeds[e.name], value, lower) for e in ents]
+    x = [_signed(per_entry[e.name][name], seeds[e.name], value, lower) for e in ents]
+    return probability_of_improvement(x, y)
 
 
 def _signed(rows: list[dict[str, Any]], seeds: list[int],
