@@ -304,7 +304,9 @@ class AtomicEvalCallback(EvalCallback):
 
     def _on_step(self) -> bool:
         go_on = super()._on_step()
-        if self.final_path is not None:
+        # SB3 evaluates (and writes) on the calls where n_calls is a multiple of eval_freq
+        if self.final_path is not None and self.eval_freq > 0 \
+                and self.n_calls % self.eval_freq == 0:
             partial = Path(self.log_path + ".npz")
             if partial.exists():
                 os.replace(partial, self.final_path)
@@ -718,7 +720,8 @@ def _run(cfg: AgentConfig, out: Path, manifest: dict[str, Any], checkpoints: Pat
                                 eval_freq=max(t["eval_freq"] // n, 1),
                                 log_path=str(out / "eval"), deterministic=True, verbose=0)
         ev.n_calls = done // n  # the evaluation schedule continues where it was
-        _restore_evaluations(ev, out / "eval" / "evaluations.npz", done)
+        if ev.final_path is not None:
+            _restore_evaluations(ev, ev.final_path, done)
         cbs.append(ev)
     model.learn(total - done, callback=CallbackList(cbs), tb_log_name="ppo",
                 reset_num_timesteps=checkpoints is None, progress_bar=False)

@@ -14,9 +14,8 @@ IQM over the held-out points (x evaluation seeds), perturbed, sensor_offset and 
 normalised-score IQM over all entries (0 = none, 1 = QPMR+FFHC), the probability that the run
 beats speed_resonant seed by seed (the leaderboard's P(better), ``report.improvement``), the
 largest change of the mean torque against no compensation (same entry and seed) and the
-training wall time; each the mean
-over the training seeds with a 95 % Student-t interval over them (with 3 seeds a bootstrap
-interval would understate the spread). For the bearing-force id
+training wall time; each the mean over the training seeds with a 95 % Student-t interval over
+them (with 3 seeds a bootstrap interval would understate the spread). For the bearing-force id
 the bearing z-force AC RMS (mean of shafts 1-3) per group replaces the torque columns, and the
 paired column is the probability of a lower z-force than speed_resonant's on the perturbed
 drives (on the 20 further seeds with ``--more-seeds``).
@@ -102,11 +101,6 @@ def check_eval_seeds(seeds: list[int]) -> None:
         raise SystemExit(f"--eval-seeds {bad}: allowed: training-time evaluation seeds "
                          f"{lo}-{hi} (the leaderboard's {suite.EVAL_SEEDS[0]}+ are never used "
                          "for selection)")
-
-
-def make_spec(policy_dir: Path, name: str) -> evaluator.PolicySpec:
-    """The exported agent as the leaderboard runs it (a residual agent with its base)."""
-    return export_spec(policy_dir, name)
 
 
 def evaluate(cache: ResultsCache, spec: evaluator.PolicySpec, entries: list[suite.SuiteEntry],
@@ -246,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name}: trained {steps} steps in {time.perf_counter() - t1:.0f} s",
                       flush=True)
             walls[name] = float(json.loads(man.read_text())["wall_time_s"])
-            spec = make_spec(run / "policy", name)
+            spec = export_spec(run / "policy", name)  # as the leaderboard runs it
             got = evaluate(cache, spec, entries, args.eval_seeds, args.env)
             for e in entries:
                 rows[e.name][name] = got[e.name]

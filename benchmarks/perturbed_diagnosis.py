@@ -31,10 +31,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from compare_generalisation import make_spec  # noqa: E402
-
+from agents.registry import export_spec  # noqa: E402
 from ieds_gym.analysis import metrics  # noqa: E402
 from ieds_gym.evaluation import evaluator, registry, report, suite  # noqa: E402
 from ieds_gym.physics import layout as L  # noqa: E402
@@ -74,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     pert = entries["perturbed"]
     sr = registry.get_policy("speed_resonant")
     runs = {n: evaluator.run_entry(s, pert, SEEDS, ENV_ID)
-            for n, s in (("agent", make_spec(Path(args.agent), "agent")), ("sr", sr))}
+            for n, s in (("agent", export_spec(Path(args.agent), "agent")), ("sr", sr))}
     bz = {n: np.array([report.bearing_z(evaluator.lane_metrics(r, pert)) for r in run.records])
           for n, run in runs.items()}
     rel = 100.0 * (bz["agent"] / bz["sr"] - 1.0)
